@@ -1,0 +1,1 @@
+"""MJX worlds: procedural indoor scenes, episodes, bodies, LiDAR, readers of real logs."""

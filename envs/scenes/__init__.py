@@ -1,0 +1,1 @@
+"""Seeded procedural indoor floor plans made of boxes."""

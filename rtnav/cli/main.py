@@ -1,0 +1,28 @@
+"""`rtnav`: the command line. Each sub-command group lives in its own module."""
+
+from __future__ import annotations
+
+import typer
+
+
+
+app = typer.Typer(
+    name="rtnav",
+    help="Batched round-trip vision-language navigation with reliability-aware route memory.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+
+@app.callback()
+def _main() -> None:
+    """Batched round-trip VLN: scenes, episodes, evaluation and reliability tools."""
+    from rtnav.compile_cache import enable_compilation_cache
+
+    enable_compilation_cache()
+
+
+if __name__ == "__main__":
+    app()

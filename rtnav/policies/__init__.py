@@ -1,0 +1,1 @@
+"""Navigation policies: the Policy protocol, NaVILA action vocabulary, surrogate VLA."""

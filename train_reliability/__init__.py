@@ -1,0 +1,1 @@
+"""Collect registration features, train and calibrate the reliability model."""
