@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+
 from rtnav.envs.instructions import InstructionConfig, route_instruction
 from rtnav.envs.planning import (
     NavGrid,
@@ -137,6 +138,9 @@ class Episode:
     def reverse(self, scene: Scene | None = None, seed: int = 0) -> Episode:
         """The same route walked backwards: reversed path, start yaw along its first leg.
 
+        reverse().reverse() equals the episode when its start yaw faces along its path (no
+        start yaw noise).
+
         Its instruction is `reverse_instruction`; when that is empty a scene must be given and
         a fresh one is generated from the reversed path (phrasing drawn with `seed`).
         """
@@ -203,10 +207,10 @@ class _Sampler:
         self, rng: np.random.Generator, path: np.ndarray, length: float, episode_id: int
     ) -> Episode:
         cfg, scene = self.config, self.scene
-        noise = math.radians(cfg.start_yaw_noise_deg)
-        yaw = _heading(path) + (float(rng.uniform(-noise, noise)) if noise > 0 else 0.0)
-        yaw = math.atan2(math.sin(yaw), math.cos(yaw))
         path32 = path.astype(np.float32)
+        noise = math.radians(cfg.start_yaw_noise_deg)
+        # Heading from the stored float32 path, so reverse().reverse() gives this yaw back.
+        yaw = _heading(path32) + (float(rng.uniform(-noise, noise)) if noise > 0 else 0.0)
         reverse = path32[::-1]
         # Phrasing draws from its own stream, so template changes never move the geometry.
         words = np.random.default_rng(int(rng.integers(2**63)))

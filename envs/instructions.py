@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
 from rtnav.envs.scenes.scene import Landmark, Room, Scene
 
 

@@ -15,10 +15,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from rtnav.envs.scenes.scene import Scene
 from scipy import ndimage
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
+
+from rtnav.envs.scenes.scene import Scene
 
 SQRT2 = math.sqrt(2.0)
 # 8-connected moves (di, dj) and their length in cells.

@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from rtnav.envs.episodes import Episode
 
 CONVENTIONS = ("habitat", "rtnav")
