@@ -5,9 +5,10 @@ Per row, one `recover` call per Return query (PAPER.md "Stuck recovery"):
            believed home distance > min_home_distance and the VLA not stopping, and attempts
            left (else STUCK_EXHAUSTED): start an attempt (STUCK_TRIGGERED);
   TURNING  turn in 45 degree steps towards yaw_at_trigger + 180 degree until within
-           turn_tolerance_deg; the step direction follows the shorter way unless the yaw
-           changed < flip_yaw_deg on flip_queries consecutive queries, which flips it for the
-           rest of the attempt (STUCK_TURN_FLIPPED);
+           turn_tolerance_deg; the first step turns to the next anchor's side and later steps
+           keep that direction (both ways are equally long at 180 degree) until the yaw changed
+           < flip_yaw_deg on flip_queries consecutive queries, which flips it
+           (STUCK_TURN_FLIPPED);
   DRIVING  drive forward until >= drive_progress m net progress from where driving began;
   FACING   turn towards the next anchor until |bearing| <= face_tolerance_deg (or no finite
            bearing), then STUCK_DONE.
@@ -80,7 +81,7 @@ class StuckState:
     queries: jnp.ndarray  # int32 queries spent in the current attempt
     target_yaw: jnp.ndarray  # float32 rad, yaw at trigger + pi
     turn_dir: jnp.ndarray  # int32 +1 left, -1 right
-    flipped: jnp.ndarray  # bool: direction was flipped in this attempt (kept from then on)
+    flipped: jnp.ndarray  # bool: the direction was flipped in this attempt
     no_turn: jnp.ndarray  # int32 consecutive turn steps without yaw progress
     drive_start: jnp.ndarray  # float32 [B, 2] m, position where driving began
     last_pose: jnp.ndarray  # float32 [B, 3] (x m, y m, yaw rad) at the previous query
@@ -182,10 +183,6 @@ def recover(
     no_progress = stepped_before & (yaw_change < deg(jnp.asarray(config.flip_yaw_deg, jnp.float32)))
     no_turn = jnp.where(turning, jnp.where(no_progress, no_turn + 1, 0), no_turn)
     flip = turning & (no_turn >= config.flip_queries)
-    shorter = jnp.where(err >= 0, 1, -1).astype(jnp.int32)
-    turn_dir = jnp.where(
-        turning & ~trigger, jnp.where(flipped, turn_dir, shorter), turn_dir
-    ).astype(jnp.int32)
     turn_dir = jnp.where(flip, -turn_dir, turn_dir)
     flipped = flipped | flip
     no_turn = jnp.where(flip, 0, no_turn)

@@ -1,8 +1,8 @@
 """Terminal verifier (D3): treat a VLA STOP as a request; accept, veto, defer or force.
 
 One `verify` call per Return query and row. Evidence of this query first updates two counters:
-  confirm: grows while high-confidence (confidence >= high_confidence, guard passed) and the
-           estimated home distance <= radius; resets otherwise;
+  confirm: grows while high-confidence (confidence >= high_confidence) and the estimated
+           home distance <= radius; resets otherwise;
   streak:  grows while the target anchor's own distance from the start <= anchor_radius and the
            estimated distance to that anchor <= radius; resets otherwise.
 "Home support" = confirm >= confirm_needed or streak >= streak_needed.
@@ -134,7 +134,8 @@ def verify(
     radius = jnp.asarray(config.radius, jnp.float32)
 
     # NaN comparisons are False, so non-finite estimates never count as evidence.
-    high = (jnp.asarray(confidence, jnp.float32) >= config.high_confidence) & trusted
+    # The reliability guard gates the two overriding outcomes (veto, force), not the evidence.
+    high = jnp.asarray(confidence, jnp.float32) >= config.high_confidence
     near_home = home_distance <= radius
     far_home = home_distance > radius
     anchor_close = (jnp.asarray(anchor_from_start, jnp.float32) <= config.anchor_radius) & (

@@ -1,0 +1,281 @@
+"""Terminal verifier (D3): every outcome from PAPER.md "Interfaces", the DEFER defect and its
+bound, the veto drive, jit and batching."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rtnav.policies.actions import FORWARD, LEFT, RIGHT, STOP
+from rtnav.reason_codes import Reason, codes_of
+from rtnav.terminal_verifier import (
+    DEFAULT_VERIFIER,
+    DEFER_APPROACH,
+    VerifierConfig,
+    VerifierState,
+    init_state,
+    verify,
+)
+
+R = Reason
+DEFAULTS = dict(
+    vla=(FORWARD, 2),
+    conf=0.9,
+    home=2.0,
+    home_bearing=0.0,
+    anchor_d=5.0,
+    anchor_from_start=8.0,
+    guard=True,
+    enabled=True,
+    confirm=0,
+    streak=0,
+    defers=0,
+    veto_left=0,
+)
+
+# (overrides of DEFAULTS, expected reason, expected executed (kind, chunks), expected new state
+#  (confirm, streak, defers, veto_left))
+TABLE = [
+    # STOP requests
+    (dict(vla=(STOP, 0)), R.VER_ACCEPT, (STOP, 0), (1, 0, 0, 0)),
+    (dict(vla=(STOP, 0), conf=0.5, home=3.0), R.VER_ACCEPT, (STOP, 0), (1, 0, 0, 0)),
+    (dict(vla=(STOP, 0), home=4.0), R.VER_VETO, (FORWARD, 2), (0, 0, 0, 2)),
+    (dict(vla=(STOP, 0), home=4.0, home_bearing=60.0), R.VER_VETO, (LEFT, 3), (0, 0, 0, 2)),
+    (dict(vla=(STOP, 0), home=4.0, home_bearing=-25.0), R.VER_VETO, (RIGHT, 2), (0, 0, 0, 2)),
+    (dict(vla=(STOP, 0), conf=0.49), R.VER_DEFER, (LEFT, 3), (0, 0, 1, 0)),
+    (dict(vla=(STOP, 0), conf=0.2, home=9.0), R.VER_DEFER, (LEFT, 3), (0, 0, 1, 0)),
+    (dict(vla=(STOP, 0), conf=0.2, defers=4), R.VER_DEFER_EXHAUSTED, (STOP, 0), (0, 0, 0, 0)),
+    (dict(vla=(STOP, 0), home=4.0, guard=False), R.VER_VETO_GUARD_BLOCKED, (LEFT, 3), (0, 0, 1, 0)),
+    # weak confidence, but anchor support near the start accepts the request
+    (
+        dict(vla=(STOP, 0), conf=0.2, anchor_d=1.0, anchor_from_start=2.0, streak=1),
+        R.VER_ACCEPT,
+        (STOP, 0),
+        (0, 2, 0, 0),
+    ),
+    # no STOP request
+    (dict(), R.VER_NO_STOP_REQUEST, (FORWARD, 2), (1, 0, 0, 0)),
+    (dict(confirm=2), R.VER_FORCE, (STOP, 0), (3, 0, 0, 0)),
+    (dict(confirm=2, conf=0.4), R.VER_NO_STOP_REQUEST, (FORWARD, 2), (0, 0, 0, 0)),
+    (dict(confirm=2, home=3.5), R.VER_NO_STOP_REQUEST, (FORWARD, 2), (0, 0, 0, 0)),
+    (
+        dict(conf=0.1, home=7.0, anchor_d=2.5, anchor_from_start=3.0, streak=1),
+        R.VER_FORCE,
+        (STOP, 0),
+        (0, 2, 0, 0),
+    ),
+    (
+        dict(anchor_d=2.5, anchor_from_start=3.1, streak=1),
+        R.VER_NO_STOP_REQUEST,
+        (FORWARD, 2),
+        (1, 0, 0, 0),
+    ),
+    (dict(confirm=2, guard=False), R.VER_FORCE_GUARD_BLOCKED, (FORWARD, 2), (3, 0, 0, 0)),
+    (
+        dict(anchor_d=1.0, anchor_from_start=1.0, streak=1, guard=False),
+        R.VER_FORCE_GUARD_BLOCKED,
+        (FORWARD, 2),
+        (1, 2, 0, 0),
+    ),
+    (dict(vla=(RIGHT, 1), veto_left=2, home=5.0), R.VER_VETO_DRIVE, (FORWARD, 2), (0, 0, 0, 1)),
+    (dict(vla=(STOP, 0), veto_left=2), R.VER_ACCEPT, (STOP, 0), (1, 0, 0, 0)),
+    # a non-STOP query resets the defer count
+    (dict(defers=3), R.VER_NO_STOP_REQUEST, (FORWARD, 2), (1, 0, 0, 0)),
+    # verifier off: everything passes through, STOP included
+    (dict(vla=(STOP, 0), enabled=False, home=9.0), R.VER_OFF, (STOP, 0), (0, 0, 0, 0)),
+    (dict(enabled=False, confirm=2), R.VER_OFF, (FORWARD, 2), (2, 0, 0, 0)),
+]
+
+
+def _pack(rows):
+    cases = [{**DEFAULTS, **row[0]} for row in rows]
+    col = lambda k, dtype=np.float32: jnp.asarray(np.array([c[k] for c in cases], dtype))  # noqa: E731
+    state = VerifierState(
+        confirm=col("confirm", np.int32),
+        streak=col("streak", np.int32),
+        defers=col("defers", np.int32),
+        veto_left=col("veto_left", np.int32),
+    )
+    args = dict(
+        vla_kind=jnp.asarray([c["vla"][0] for c in cases], jnp.int32),
+        vla_chunks=jnp.asarray([c["vla"][1] for c in cases], jnp.int32),
+        confidence=col("conf"),
+        home_distance=col("home"),
+        home_bearing=jnp.deg2rad(col("home_bearing")),
+        anchor_distance=col("anchor_d"),
+        anchor_from_start=col("anchor_from_start"),
+        guard_ok=col("guard", bool),
+        enabled=col("enabled", bool),
+    )
+    return state, args
+
+
+@pytest.fixture(scope="module")
+def verify_jit():
+    return jax.jit(verify)
+
+
+def test_table(verify_jit):
+    state, args = _pack(TABLE)
+    d, s = verify_jit(state, **args)
+    for i, row in enumerate(TABLE):
+        got = (R(int(d.reason[i])), (int(d.kind[i]), int(d.chunks[i])))
+        assert got == (row[1], row[2]), f"row {i}: {row[0]}"
+        new = (int(s.confirm[i]), int(s.streak[i]), int(s.defers[i]), int(s.veto_left[i]))
+        assert new == row[3], f"row {i} state: {row[0]}"
+        assert bool(d.stop[i]) == (row[2][0] == STOP)
+
+
+def test_table_covers_every_verifier_code():
+    assert {row[1] for row in TABLE} == set(codes_of("verifier"))
+
+
+def _run(verify_jit, steps, config=DEFAULT_VERIFIER, state=None):
+    """Feed one row a sequence of dicts (overrides of DEFAULTS); returns reasons and stops."""
+    state = init_state(1) if state is None else state
+    reasons, stops, actions = [], [], []
+    for step in steps:
+        _, args = _pack([(step,)])
+        d, state = verify_jit(state, **args, config=config)
+        reasons.append(R(int(d.reason[0])))
+        stops.append(bool(d.stop[0]))
+        actions.append((int(d.kind[0]), int(d.chunks[0])))
+    return reasons, stops, actions
+
+
+def test_deferred_stop_is_not_accepted_until_the_bound(verify_jit):
+    weak_stop = dict(vla=(STOP, 0), conf=0.2)
+    reasons, stops, actions = _run(verify_jit, [weak_stop] * 5)
+    assert reasons == [R.VER_DEFER] * 4 + [R.VER_DEFER_EXHAUSTED]
+    assert stops == [False] * 4 + [True]
+    assert all(a == (LEFT, 3) for a in actions[:4])  # in-place scan, 4 x 45 = 180 degree
+
+
+def test_defer_count_is_consecutive(verify_jit):
+    weak_stop = dict(vla=(STOP, 0), conf=0.2)
+    move = dict(conf=0.2)
+    reasons, stops, _ = _run(verify_jit, [weak_stop] * 3 + [move] + [weak_stop] * 4)
+    assert reasons[:3] == [R.VER_DEFER] * 3 and reasons[3] == R.VER_NO_STOP_REQUEST
+    assert reasons[4:] == [R.VER_DEFER] * 4 and not any(stops)
+
+
+@pytest.mark.parametrize("max_defers", [0, 1, 7])
+def test_defer_bound_is_configurable(verify_jit, max_defers):
+    cfg = VerifierConfig(max_defers=max_defers)
+    reasons, stops, _ = _run(verify_jit, [dict(vla=(STOP, 0), conf=0.2)] * (max_defers + 1), cfg)
+    assert reasons == [R.VER_DEFER] * max_defers + [R.VER_DEFER_EXHAUSTED]
+    assert stops == [False] * max_defers + [True]
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.booleans(), st.floats(0.0, 1.0), st.floats(0.0, 8.0), st.booleans()),
+        min_size=1,
+        max_size=14,
+    )
+)
+def test_stop_executes_only_on_accept_force_or_exhaustion(verify_jit, seq):
+    steps = [
+        dict(vla=(STOP, 0) if s else (FORWARD, 1), conf=c, home=h, guard=g) for s, c, h, g in seq
+    ]
+    reasons, stops, actions = _run(verify_jit, steps)
+    streak = 0
+    for reason, stop, action in zip(reasons, stops, actions, strict=True):
+        terminal = {R.VER_ACCEPT, R.VER_FORCE, R.VER_DEFER_EXHAUSTED}
+        assert stop == (reason in terminal) == (action[0] == STOP)
+        if reason in (R.VER_DEFER, R.VER_VETO_GUARD_BLOCKED):
+            assert not stop
+        # Never more than max_defers consecutive deferred requests.
+        streak = streak + 1 if reason in (R.VER_DEFER, R.VER_VETO_GUARD_BLOCKED) else 0
+        assert streak <= VerifierConfig().max_defers
+        if stop:
+            break
+
+
+def test_veto_drives_home_for_the_configured_queries(verify_jit):
+    far_stop = dict(vla=(STOP, 0), home=6.0, home_bearing=-50.0)
+    move = dict(vla=(LEFT, 1), home=6.0, home_bearing=-50.0)
+    reasons, stops, actions = _run(verify_jit, [far_stop, move, move, move])
+    assert reasons == [R.VER_VETO, R.VER_VETO_DRIVE, R.VER_VETO_DRIVE, R.VER_NO_STOP_REQUEST]
+    assert actions[:3] == [(RIGHT, 3)] * 3 and actions[3] == (LEFT, 1)
+    assert not any(stops)
+    reasons, _, actions = _run(verify_jit, [far_stop, move], VerifierConfig(veto_drive_queries=1))
+    assert reasons == [R.VER_VETO, R.VER_NO_STOP_REQUEST]
+
+
+def test_confirm_counter_forces_after_three_queries(verify_jit):
+    near = dict(conf=0.8, home=2.5)
+    reasons, stops, _ = _run(verify_jit, [near, near, dict(conf=0.3), near, near, near])
+    assert reasons == [R.VER_NO_STOP_REQUEST] * 5 + [R.VER_FORCE]
+    assert stops[-1]
+
+
+def test_defer_approach_mode(verify_jit):
+    cfg = VerifierConfig(defer_mode=DEFER_APPROACH)
+    _, _, actions = _run(verify_jit, [dict(vla=(STOP, 0), conf=0.1, home_bearing=5.0)], cfg)
+    assert actions == [(FORWARD, 1)]
+    _, _, actions = _run(verify_jit, [dict(vla=(STOP, 0), conf=0.1, home_bearing=-50.0)], cfg)
+    assert actions == [(RIGHT, 1)]
+
+
+def test_non_finite_estimates_are_weak_evidence(verify_jit):
+    nan = float("nan")
+    reasons, stops, actions = _run(
+        verify_jit, [dict(vla=(STOP, 0), home=nan, home_bearing=nan, anchor_d=nan)]
+    )
+    assert reasons == [R.VER_DEFER] and not stops[0] and actions == [(LEFT, 3)]
+
+
+def _random_inputs(rng, t, b):
+    return dict(
+        vla_kind=jnp.asarray(rng.choice([FORWARD, LEFT, STOP], (t, b), p=[0.5, 0.2, 0.3])),
+        vla_chunks=jnp.asarray(rng.integers(1, 4, (t, b))),
+        confidence=jnp.asarray(rng.random((t, b)), jnp.float32),
+        home_distance=jnp.asarray(rng.uniform(0, 6, (t, b)), jnp.float32),
+        home_bearing=jnp.asarray(rng.uniform(-3, 3, (t, b)), jnp.float32),
+        anchor_distance=jnp.asarray(rng.uniform(0, 5, (t, b)), jnp.float32),
+        anchor_from_start=jnp.asarray(rng.uniform(0, 6, (t, b)), jnp.float32),
+        guard_ok=jnp.asarray(rng.random((t, b)) < 0.8),
+    )
+
+
+def _scan(state, inputs):
+    def body(s, x):
+        d, s = verify(s, **x)
+        return s, d
+
+    return jax.lax.scan(body, state, inputs)
+
+
+def test_rows_independent_of_batch_composition():
+    rng = np.random.default_rng(5)
+    t, b = 12, 10
+    inputs = _random_inputs(rng, t, b)
+    run = jax.jit(_scan)
+    state, decisions = run(init_state(b), inputs)
+    perm = rng.permutation(b)
+    _, permuted = run(init_state(b), {k: v[:, perm] for k, v in inputs.items()})
+    one_row = jax.vmap(
+        lambda x: jax.tree.map(
+            lambda y: y[:, 0], _scan(init_state(1), {k: v[:, None] for k, v in x.items()})[1]
+        ),
+        in_axes=1,
+        out_axes=1,
+    )(inputs)
+    for name in ("kind", "chunks", "stop", "reason"):
+        a = np.asarray(getattr(decisions, name))
+        np.testing.assert_array_equal(np.asarray(getattr(permuted, name)), a[:, perm])
+        np.testing.assert_array_equal(np.asarray(getattr(one_row, name)), a)
+    assert len(set(np.asarray(decisions.reason).ravel().tolist())) >= 5
+
+
+def test_bad_config():
+    with pytest.raises(ValueError, match="max_defers"):
+        VerifierConfig(max_defers=-1)
+    with pytest.raises(ValueError, match="defer_mode"):
+        VerifierConfig(defer_mode=2)
+    with pytest.raises(ValueError, match="high_confidence"):
+        VerifierConfig(high_confidence=1.5)
