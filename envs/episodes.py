@@ -53,6 +53,8 @@ def wrap_yaw(yaw: float) -> np.float32:
     own quaternion lands on the same float32; |yaw| < 1e-12 reads as 0.
     """
     y = math.remainder(float(yaw), 2.0 * math.pi)
+    if y <= -math.pi:  # remainder keeps -pi; the range is half-open
+        y += 2.0 * math.pi
     if abs(y) < 1e-12:
         return np.float32(0.0)
     v = np.float32(y)
