@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import typer
 
-
-
 app = typer.Typer(
     name="rtnav",
     help="Batched round-trip vision-language navigation with reliability-aware route memory.",
