@@ -27,6 +27,8 @@ class InstructionConfig:
     turn_merge_m: float = 1.5  # heading changes this close along the path form one turn
     sample_step_m: float = 0.25  # path sampling for room membership
     min_room_run_m: float = 0.75  # shorter stays in a room are doorway flicker, ignored
+    min_corridor_run_m: float = 3.0  # shorter stays in a corridor are a crossing, not named
+    landmarks_per_leg: int = 1  # furniture named per leg (the nearest, distinct names first)
     doorway_dist_m: float = 0.6  # a doorway this close to a room change is "gone through"
     landmark_dist_m: float = 2.0  # furniture this close to the path is "walked past"
     goal_landmark_dist_m: float = 2.5  # furniture this close to the goal names the stop
@@ -56,7 +58,8 @@ class _Event:
     s: float  # arc length along the path, metres
     kind: str  # "turn", "door", "enter", "exit", "pass"
     text: str  # the name (room/landmark) or turn side
-    angle: float = 0.0  # turns only: degrees, + left (counter-clockwise)
+    angle: float = 0.0  # turns: degrees, + left (counter-clockwise); "pass": +1 left, -1 right
+    dist: float = 0.0  # "pass": metres from the path
 
 
 def _the(name: str) -> str:
@@ -139,7 +142,15 @@ def _room_events(
             runs[-1][2] = s
         else:
             runs.append([name, s, s])
-    kept = [r for r in runs if r[2] - r[1] >= cfg.min_room_run_m or r is runs[-1]]
+    kinds = {r.name: r.kind for r in rooms}
+
+    def keep(k: int, r: list) -> bool:
+        if k in (0, len(runs) - 1):
+            return True
+        least = cfg.min_corridor_run_m if kinds.get(r[0]) == "corridor" else cfg.min_room_run_m
+        return r[2] - r[1] >= least
+
+    kept = [r for k, r in enumerate(runs) if keep(k, r)]
     merged: list[list] = []
     for r in kept:
         if merged and merged[-1][0] == r[0]:
@@ -198,8 +209,24 @@ def _landmark_events(scene: Scene, path: np.ndarray, cfg: InstructionConfig) -> 
             if d <= cfg.doorway_dist_m and 0.0 < si < total:
                 events.append(_Event(float(si), "door", lm.name))
         elif d <= cfg.landmark_dist_m and 1.0 < si < total - 1.0 and lm.room in ("", room):
-            events.append(_Event(float(si), "pass", lm.name, 1.0 if sd > 0 else -1.0))
+            events.append(_Event(float(si), "pass", lm.name, 1.0 if sd > 0 else -1.0, float(d)))
     return events
+
+
+def _thin_landmarks(
+    events: list[_Event], cuts: list[float], scene: Scene, per_leg: int
+) -> list[_Event]:
+    """Keep at most per_leg furniture events per leg: names unique in the scene first (a lone
+    "sofa" guides better than one of six "chairs"), then the nearest to the path."""
+    count: dict[str, int] = {}
+    for lm in scene.landmarks:
+        count[lm.name] = count.get(lm.name, 0) + 1
+    keep = [e for e in events if e.kind != "pass"]
+    for s0, s1 in zip(cuts[:-1], cuts[1:], strict=True):
+        leg = [e for e in events if e.kind == "pass" and s0 <= e.s < s1]
+        leg.sort(key=lambda e: (count.get(e.text, 0) > 1, e.dist, e.s))
+        keep += leg[:per_leg]
+    return sorted(keep, key=lambda e: e.s)
 
 
 def _turn_text(ev: _Event, cfg: InstructionConfig, rng: np.random.Generator) -> str:
@@ -304,11 +331,11 @@ def route_instruction(
     goal_lm = min(near, key=lambda m: math.hypot(m.x - goal[0], m.y - goal[1])) if near else None
     if goal_lm is not None:  # the stop phrase names it; do not also walk past it
         others = [e for e in others if not (e.kind == "pass" and e.text == goal_lm.name)]
-    phrases = _phrases(others, kinds, rng, cfg.turn_merge_m)
     turns = [t for t in turns if t.s <= total - cfg.end_turn_m]
-
     # Legs run between turns; the first leg may start with an initial turn at s = 0.
     cuts = [0.0] + [t.s for t in turns if t.s > 0.0] + [total + 1.0]
+    others = _thin_landmarks(others, cuts, scene, cfg.landmarks_per_leg)
+    phrases = _phrases(others, kinds, rng, cfg.turn_merge_m)
     turn_at = {t.s: t for t in turns}
     legs: list[list[str]] = []
     for s0, s1 in zip(cuts[:-1], cuts[1:], strict=True):

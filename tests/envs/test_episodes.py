@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -231,6 +232,24 @@ def test_instruction_stops_at_goal_landmark(scene):
     for k in range(5):
         text = words(route_instruction(scene, path, math.pi / 2, np.random.default_rng(k)))
         assert re.search(r"\b(stop|wait)\b[a-z ]*\bcounter$", text), text
+
+
+def test_make_episodes_batches_scenes_independently(monkeypatch):
+    import rtnav.envs.scenes as scenes
+
+    built = {3: office(width=20.0), 4: office(width=22.0)}
+    monkeypatch.setattr(
+        scenes, "make_scene", lambda family, seed: replace(built[seed], seed=seed), raising=False
+    )
+    both = E.make_episodes("office", [3, 4], 2, seed=5)
+    assert [e.episode_id for e in both] == [0, 2, 4, 6]
+    assert [e.scene_seed for e in both] == [3, 3, 4, 4]
+    assert {e.scene_id for e in both} == {"rtnav/office/3", "rtnav/office/4"}
+    alone = E.make_episodes("office", [4], 2, seed=5)
+    # Scene 4's routes do not depend on scene 3 being drawn first; only the ids shift.
+    for a, b in zip(alone, both[2:], strict=True):
+        assert np.array_equal(a.path, b.path) and a.instruction == b.instruction
+        assert b.episode_id == a.episode_id + 4
 
 
 @pytest.mark.slow
