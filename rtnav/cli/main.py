@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import typer
 
+from rtnav.cli import scene_cmd
+
 app = typer.Typer(
     name="rtnav",
     help="Batched round-trip vision-language navigation with reliability-aware route memory.",
@@ -11,7 +13,7 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-
+app.add_typer(scene_cmd.app, name="scene")
 
 
 @app.callback()

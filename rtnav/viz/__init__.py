@@ -1,0 +1,1 @@
+"""Pictures: floor plans, paths, scans (matplotlib, headless)."""
