@@ -34,6 +34,7 @@ class Landmark:
     x: float
     y: float
     room: str  # Room.name it belongs to ("" for doorways between rooms)
+    joins: tuple[str, ...] = ()  # doorways: the two Room.names it connects; () for furniture
 
 
 @dataclass(frozen=True)
