@@ -231,8 +231,12 @@ def test_rows_independent_of_batch_composition(arbitrate_jit):
     full = arbitrate_jit(**inputs)
     perm = rng.permutation(b)
     permuted = arbitrate_jit(**{k: v[perm] for k, v in inputs.items()})
-    single = jax.vmap(
-        lambda row: jax.tree.map(lambda x: x[0], arbitrate(**{k: v[None] for k, v in row.items()}))
+    single = jax.jit(
+        jax.vmap(
+            lambda row: jax.tree.map(
+                lambda x: x[0], arbitrate(**{k: v[None] for k, v in row.items()})
+            )
+        )
     )(inputs)
     for name in ("kind", "chunks", "overridden", "conflict", "blocked", "reason"):
         a = np.asarray(getattr(full, name))

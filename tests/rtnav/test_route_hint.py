@@ -116,9 +116,11 @@ def test_rows_independent_of_batch_composition(fields_jit):
     full = fields_jit(**inputs)
     perm = np.random.default_rng(1).permutation(16)
     permuted = fields_jit(**{k: v[perm] for k, v in inputs.items()})
-    single = jax.vmap(
-        lambda row: jax.tree.map(
-            lambda x: x[0], hint_fields(**{k: v[None] for k, v in row.items()})
+    single = jax.jit(
+        jax.vmap(
+            lambda row: jax.tree.map(
+                lambda x: x[0], hint_fields(**{k: v[None] for k, v in row.items()})
+            )
         )
     )(inputs)
     for name in ("shown", "direction", "reason", "anchor_index", "distance", "dx", "dy"):

@@ -258,12 +258,14 @@ def test_rows_independent_of_batch_composition():
     state, decisions = run(init_state(b), inputs)
     perm = rng.permutation(b)
     _, permuted = run(init_state(b), {k: v[:, perm] for k, v in inputs.items()})
-    one_row = jax.vmap(
-        lambda x: jax.tree.map(
-            lambda y: y[:, 0], _scan(init_state(1), {k: v[:, None] for k, v in x.items()})[1]
-        ),
-        in_axes=1,
-        out_axes=1,
+    one_row = jax.jit(
+        jax.vmap(
+            lambda x: jax.tree.map(
+                lambda y: y[:, 0], _scan(init_state(1), {k: v[:, None] for k, v in x.items()})[1]
+            ),
+            in_axes=1,
+            out_axes=1,
+        )
     )(inputs)
     for name in ("kind", "chunks", "stop", "reason"):
         a = np.asarray(getattr(decisions, name))
