@@ -137,9 +137,11 @@ def geodesic_field(
     unreachable). Dijkstra stops at the limit.
     """
     h, w = shape
+    # The graph holds both directions of every edge, so the directed search is the undirected
+    # one without SciPy symmetrising the matrix on every call.
     dist, pred = dijkstra(
         graph,
-        directed=False,
+        directed=True,
         indices=start[0] * w + start[1],
         limit=limit,
         return_predecessors=True,
@@ -239,23 +241,27 @@ def segments_free(nav: NavGrid, a: np.ndarray, b: np.ndarray, step: float) -> np
     return nav.is_free(pts).all(axis=1)
 
 
-def string_pull(nav: NavGrid, points: np.ndarray, step: float) -> np.ndarray:
+def string_pull(nav: NavGrid, points: np.ndarray, step: float, block: int = 32) -> np.ndarray:
     """Greedy line-of-sight shortcut of a free polyline: [N, 2] -> [C, 2] metres, C <= N.
 
-    From each kept corner, jumps to the farthest later point still visible along a free
-    segment; consecutive input points must already be joined by free segments.
+    From each kept corner, jumps to the last point before the first later point that is not
+    visible along a free segment (visibility is not monotone, so nothing past it is tried).
+    Consecutive input points must already be joined by free segments. Later points are
+    checked `block` at a time, so a jump costs about its own length, not the path's.
     """
     points = np.asarray(points, dtype=np.float64)
     keep = [0]
     i = 0
     n = len(points)
     while i < n - 1:
-        rest = points[i + 1 :]
-        ok = segments_free(nav, np.broadcast_to(points[i], rest.shape), rest, step)
-        # First blocked later point bounds the jump; visibility is not monotone, so stop there.
-        blocked = np.flatnonzero(~ok)
-        j = i + 1 + (int(blocked[0]) - 1 if blocked.size else len(rest) - 1)
-        j = max(j, i + 1)
+        j = n - 1  # unless a blocked point turns up
+        for lo in range(i + 1, n, block):
+            rest = points[lo : lo + block]
+            ok = segments_free(nav, np.broadcast_to(points[i], rest.shape), rest, step)
+            blocked = np.flatnonzero(~ok)
+            if blocked.size:
+                j = max(lo + int(blocked[0]) - 1, i + 1)
+                break
         keep.append(j)
         i = j
     return points[keep]

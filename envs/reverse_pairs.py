@@ -3,17 +3,18 @@
 A candidate episode c is a reverse neighbour of a source episode s when c's reference path
 follows s's path reversed. Matching is ordered and greedy: walk c's waypoints in order; for
 each, take the nearest target point at or after a cursor; if it is within `tolerance` metres,
-count the waypoint as matched and move the cursor to that target point (later waypoints may
-match it again or points after it, never points before it). The target is s's reversed path,
-with or without its last point (s's start), whichever matches better. Accept when
+count the waypoint as matched and advance the cursor past that target point, so each target
+point matches at most one waypoint and matches keep their order. The target is s's reversed
+path, with or without its last point (s's start), whichever matches better. Accept when
 
     matched >= max(min_matched, min(len(c), len(target)) - 1)  and
     coverage = matched / max(len(c), len(target)) >= min_coverage.
 
-Dividing by the longer length is our reading of the paper's "coverage": it rejects a candidate
-that walks only part of the route (or much beyond it) even when all its own waypoints match.
-The offsets between c's start and s's goal, and c's goal and s's start, are what a round trip
-on the pair inherits (paper: start offset mean 1.77 m, max 5.52 m).
+Dividing by the longer length is our reading of the paper's "coverage": with one-to-one
+matches it asks that nearly all of the shorter path be matched and that the two paths have
+similar waypoint counts, which rejects a candidate that walks only part of the route. The
+offsets between c's start and s's goal, and c's goal and s's start, are what a round trip on
+the pair inherits (paper: start offset mean 1.77 m, max 5.52 m).
 """
 
 from __future__ import annotations
@@ -85,7 +86,8 @@ def greedy_match(
     """Ordered greedy matches of P candidate paths against P target paths.
 
     cand: [P, Lc, 2], target: [P, Lt, 2] metres, padded; *_len: [P] true lengths.
-    Returns matched: [P] int64 candidate waypoints within tol of their target point.
+    Returns matched: [P] int64 candidate waypoints within tol of their target point (each
+    target point matched at most once, in order).
     """
     p, lc = cand.shape[:2]
     lt = target.shape[1]
@@ -99,7 +101,7 @@ def greedy_match(
         j = np.argmin(d, axis=1)
         hit = (d[np.arange(p), j] <= tol) & (k < cand_len)
         matched += hit
-        cursor = np.where(hit, j, cursor)
+        cursor = np.where(hit, j + 1, cursor)
     return matched
 
 

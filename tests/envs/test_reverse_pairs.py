@@ -53,11 +53,13 @@ def reference_match(cand: np.ndarray, target: np.ndarray, tol: float) -> int:
     """The paper's rule, one waypoint at a time."""
     cursor, matched = 0, 0
     for p in cand:
+        if cursor >= len(target):
+            break
         d = [np.linalg.norm(p - t) for t in target[cursor:]]
         j = int(np.argmin(d))
         if d[j] <= tol:
             matched += 1
-            cursor += j
+            cursor += j + 1
     return matched
 
 
@@ -91,7 +93,7 @@ def routes() -> list[np.ndarray]:
 
 def test_planted_reverse_pairs_are_found(routes):
     rng = np.random.default_rng(8)
-    noisy = [resample(r[::-1], rng.uniform(0.8, 1.2)) for r in routes]
+    noisy = [resample(r[::-1], rng.uniform(0.9, 1.1)) for r in routes]
     noisy = [p + rng.normal(0.0, 0.3, p.shape) for p in noisy]
     pool = [episode(k, r) for k, r in enumerate(routes)]
     pool += [episode(len(routes) + k, p) for k, p in enumerate(noisy)]
@@ -107,16 +109,18 @@ def test_near_misses_are_rejected(routes):
     pool = [episode(k, r) for k, r in enumerate(routes)]
     for k, r in enumerate(routes):
         n = len(r)
-        if k % 3 == 0:  # same direction, slightly noisy: the order is wrong
+        if k % 4 == 0:  # same direction, slightly noisy: the order is wrong
             miss = r + rng.normal(0.0, 0.2, r.shape)
-        elif k % 3 == 1:  # reversed for the first half, then walks off on its own
+        elif k % 4 == 1:  # reversed for the first half, then walks off on its own
             half, rest = r[::-1][: n // 2], r[::-1][n // 2 :]
             away = half[-1] - rest.mean(axis=0)
             away /= np.linalg.norm(away)
             tail = half[-1] + np.arange(1, len(rest) + 1)[:, None] * away
             miss = np.concatenate([half, tail])
-        else:  # reversed but only the first 60% of the route
+        elif k % 4 == 2:  # reversed but only the first 60% of the route
             miss = r[::-1][: int(0.6 * n)]
+        else:  # as many waypoints as the route, crowded onto its last third (reversed)
+            miss = resample(r[::-1][: n // 3 + 1], 1.0 / 3.0)[:n]
         pool.append(episode(len(routes) + k, miss))
     pairs = find_reverse_pairs(pool)
     assert len(pairs) == 0, list(zip(pairs.source.tolist(), pairs.partner.tolist(), strict=True))
