@@ -252,6 +252,18 @@ def test_make_episodes_batches_scenes_independently(monkeypatch):
         assert b.episode_id == a.episode_id + 4
 
 
+def test_make_episodes_on_a_procedural_office():
+    from rtnav.envs.scenes import make_scene
+
+    eps = E.make_episodes("office", [0, 1], 2, seed=3)
+    assert eps == E.make_episodes("office", [0, 1], 2, seed=3)
+    for ep in eps:
+        sc = make_scene("office", ep.scene_seed)
+        assert 8.0 <= ep.geodesic_distance <= 20.0
+        assert box_distance(dense(ep.path), sc.boxes).min() >= ROBOT_RADIUS
+        assert ep.instruction and ep.reverse_instruction
+
+
 @pytest.mark.slow
 def test_make_episodes_on_procedural_scenes():
     scenes = pytest.importorskip("rtnav.envs.scenes")
@@ -259,7 +271,7 @@ def test_make_episodes_on_procedural_scenes():
         pytest.skip("procedural scene generator not available")
     from rtnav.envs.scenes import make_scene
 
-    for family in ("office", "aliased", "degenerate", "cluttered"):
+    for family in scenes.FAMILIES:
         eps = E.make_episodes(family, [0, 1], 2, seed=3)
         assert eps == E.make_episodes(family, [0, 1], 2, seed=3)
         for ep in eps:
