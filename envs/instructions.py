@@ -92,7 +92,7 @@ def _turn_events(path: np.ndarray, start_yaw: float, cfg: InstructionConfig) -> 
     events: list[_Event] = []
     i = 0
     while i < len(changes):
-        if abs(changes[i]) < 1e-6:
+        if abs(changes[i]) < 0.5:  # float32 rounding of headings, not a turn to start from
             i += 1
             continue
         j = i
