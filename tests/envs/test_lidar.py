@@ -126,3 +126,21 @@ def test_narrow_field_of_view_spans_symmetrically():
 def test_bad_config_is_rejected(kwargs):
     with pytest.raises(ValueError):
         lidar.LidarConfig(**kwargs)
+
+
+def test_procedural_families_in_one_batch_match_reference(scan_fn, quiet_body, body_fns):
+    from rtnav.envs.scenes import FAMILIES, make_scene
+
+    scenes = [make_scene(f, 11) for f in FAMILIES]
+    world, spec = build_world(scenes, quiet_body)
+    assert spec.pad_to >= max(s.num_boxes for s in scenes)
+    rng = np.random.default_rng(5)
+    poses = np.concatenate([free_poses(s, 1, rng) for s in scenes])
+    init, _ = body_fns
+    state = init(world, jnp.asarray(poses), jax.random.PRNGKey(0))
+    out = scan_fn(world, state, jax.random.PRNGKey(1), QUIET)
+    for i, scene in enumerate(scenes):
+        ref = reference_scan(scene, poses[i], QUIET, quiet_body.config.base_height)
+        valid = np.asarray(out.mask[i])
+        np.testing.assert_array_equal(valid, ref > 0)
+        assert np.max(np.abs(np.asarray(out.ranges[i])[valid] - ref[valid])) <= 1e-3
