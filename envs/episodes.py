@@ -3,8 +3,10 @@
 An episode's start and goal lie in the scene's free space for a 0.30 m disc robot, between
 `min_dist` and `max_dist` metres apart by geodesic distance (the length of the shortcut
 reference path). The reference path is the shortest 8-connected path on the inflated grid,
-shortcut along free lines of sight and resampled to waypoints at most 1 m apart. Episodes are
-numbered 0, 2, 4, ...; the reverse of episode n is episode n ^ 1.
+shortcut along free lines of sight and resampled to waypoints at most 1 m apart. One Dijkstra
+field per start gives every goal's geodesic distance (to sample the distance band) and its
+shortest-path tree, whose paths cost the same as `planning.astar`'s and come cheaper than
+one A* per tried goal. Episodes are numbered 0, 2, 4, ...; the reverse of episode n is n ^ 1.
 """
 
 from __future__ import annotations
