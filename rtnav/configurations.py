@@ -1,0 +1,131 @@
+"""Evaluation configurations as data: each one a row of flags and thresholds.
+
+A run evaluates any list of configurations side by side; every configuration's Return leg
+starts from the same Outbound end state (the Outbound fork). A threshold sweep is more
+configurations in the same run (`with_thresholds`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+
+ESTIMATE_NONE = 0  # no route memory in Return
+ESTIMATE_ORACLE = 1  # anchor bearing/distance from simulator pose
+ESTIMATE_ONLINE = 2  # 2-D ICP route tracking
+
+GATE_JOINT = 0  # all three reliabilities must pass (the paper's deployed guard)
+GATE_NONE = 1  # reliability ignored (the no-gate ablation)
+GATE_PER_COMPONENT = 2  # bearing gates hint/arbiter, distance the verifier, pose promotion
+
+
+@dataclass(frozen=True)
+class Configuration:
+    """One evaluated configuration (PAPER.md "Headline results" rows and ablations)."""
+
+    name: str
+    estimate: int = ESTIMATE_NONE
+    hint: bool = False  # D1: structured route hint
+    arbiter: bool = False  # D2: action arbitration
+    verifier: bool = False  # D3: terminal verification
+    stuck_recovery: bool = False  # Return-only fallback of the online system
+    follower: bool = False  # geometry-only: the VLA is replaced in Return by the route follower
+    gate: int = GATE_JOINT
+    reloc_confidence: float = 0.90  # hint/arbiter authorised above this confidence
+    r_pose: float = 0.70  # reliability thresholds of the guard
+    r_bearing: float = 0.68
+    r_distance: float = 0.74
+
+    def __post_init__(self) -> None:
+        if self.estimate not in (ESTIMATE_NONE, ESTIMATE_ORACLE, ESTIMATE_ONLINE):
+            raise ValueError(f"configuration {self.name!r}: unknown estimate {self.estimate}")
+        if self.gate not in (GATE_JOINT, GATE_NONE, GATE_PER_COMPONENT):
+            raise ValueError(f"configuration {self.name!r}: unknown gate {self.gate}")
+        uses_memory = self.hint or self.arbiter or self.verifier or self.follower
+        if uses_memory and self.estimate == ESTIMATE_NONE:
+            raise ValueError(f"configuration {self.name!r}: its interfaces need an estimate")
+        for field in ("reloc_confidence", "r_pose", "r_bearing", "r_distance"):
+            v = getattr(self, field)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"configuration {self.name!r}: {field} must be in [0, 1], got {v}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+BUILTIN: dict[str, Configuration] = {
+    c.name: c
+    for c in (
+        Configuration("language_only"),
+        Configuration("oracle_hint", estimate=ESTIMATE_ORACLE, hint=True),
+        Configuration("oracle_hint_action", estimate=ESTIMATE_ORACLE, hint=True, arbiter=True),
+        Configuration(
+            "full_oracle", estimate=ESTIMATE_ORACLE, hint=True, arbiter=True, verifier=True
+        ),
+        Configuration(
+            "online",
+            estimate=ESTIMATE_ONLINE,
+            hint=True,
+            arbiter=True,
+            verifier=True,
+            stuck_recovery=True,
+        ),
+        Configuration(
+            "no_gate",
+            estimate=ESTIMATE_ONLINE,
+            hint=True,
+            arbiter=True,
+            verifier=True,
+            stuck_recovery=True,
+            gate=GATE_NONE,
+        ),
+        Configuration("geometry_only", estimate=ESTIMATE_ONLINE, verifier=True, follower=True),
+    )
+}
+"""The paper's configurations (Table I) and the no-gate ablation."""
+
+PAPER_TABLE = (
+    "language_only",
+    "oracle_hint",
+    "oracle_hint_action",
+    "full_oracle",
+    "online",
+    "geometry_only",
+)
+
+
+def resolve(names: str | list[str]) -> list[Configuration]:
+    """'a,b,c' or [a, b, c] -> configurations; unknown names raise a one-line ValueError."""
+    items = [n.strip() for n in names.split(",")] if isinstance(names, str) else list(names)
+    items = [n for n in items if n]
+    if not items:
+        raise ValueError("no configuration named")
+    out = []
+    for n in items:
+        if n not in BUILTIN:
+            raise ValueError(f"unknown configuration {n!r}; choose from {', '.join(BUILTIN)}")
+        out.append(BUILTIN[n])
+    if len({c.name for c in out}) != len(out):
+        raise ValueError(f"configuration named twice in {','.join(items)}")
+    return out
+
+
+def with_thresholds(base: Configuration, grid: list[tuple[float, float, float]]) -> list:
+    """Copies of base, one per (r_pose, r_bearing, r_distance), named base@p/b/d."""
+    return [
+        replace(base, name=f"{base.name}@{p:g}/{b:g}/{d:g}", r_pose=p, r_bearing=b, r_distance=d)
+        for p, b, d in grid
+    ]
+
+
+def row_arrays(configs: list[Configuration], index: np.ndarray) -> dict[str, np.ndarray]:
+    """Per-row flag and threshold arrays for rows whose configuration is configs[index[i]]."""
+    fields = ("estimate", "hint", "arbiter", "verifier", "stuck_recovery", "follower", "gate")
+    out = {f: np.array([getattr(configs[i], f) for i in index]) for f in fields}
+    out["reloc_confidence"] = np.array([configs[i].reloc_confidence for i in index], np.float32)
+    out["thresholds"] = np.array(
+        [[configs[i].r_pose, configs[i].r_bearing, configs[i].r_distance] for i in index],
+        np.float32,
+    ).reshape(len(index), 3)
+    return out
