@@ -32,10 +32,11 @@ def batch_inputs(family: str, batch: int, unique: int, seed: int):
     """Scenes and episode starts [B, 3] for `batch` rows over min(batch, unique) scenes."""
     n = min(batch, unique)
     scenes = [make_scene(family, seed + i) for i in range(n)]
-    per = -(-batch // n)
+    per = min(-(-batch // n), 8)  # starts per scene, cycled beyond that
     starts = [[e.start for e in scene_episodes(s, per, seed)] for s in scenes]
     rows = [scenes[i % n] for i in range(batch)]
-    return rows, np.stack([starts[i % n][i // n] for i in range(batch)]).astype(np.float32)
+    picks = [starts[i % n][(i // n) % per] for i in range(batch)]
+    return rows, np.stack(picks).astype(np.float32)
 
 
 def measure(family: str, batch: int, steps: int, unique: int, seed: int) -> dict:
