@@ -53,6 +53,13 @@ def _bordering(plan: PlanBuilder, region: np.ndarray, origin: np.ndarray, reach:
     return hits
 
 
+def _split(boxes: np.ndarray, bounds: np.ndarray, cfg) -> bool:
+    """Whether these boxes alone leave the inflated free space in more than one piece."""
+    grid, _ = rasterize_boxes(boxes, bounds, cfg.quantum, cfg.grid_margin)
+    _, n = interior_components(inflated_free(grid, cfg.robot_radius, cfg.quantum))
+    return n != 1
+
+
 def assemble(plan: PlanBuilder) -> Scene:
     cfg = plan.cfg
     bounds = np.asarray(plan.bounds, dtype=np.float32)
@@ -83,6 +90,9 @@ def assemble(plan: PlanBuilder) -> Scene:
                 landmarks=tuple(plan.furniture_landmarks() + plan.doorway_landmarks()),
                 grid_resolution=cfg.quantum,
             )
+        walls = np.array([b.kind == WALL for b in plan.boxes])
+        if _split(boxes[walls], bounds, cfg):
+            raise LayoutError("walls cut the free space apart")
         culprits = _bordering(plan, problem, origin, reach)
         if not culprits:
             raise LayoutError("walls cut the free space apart")

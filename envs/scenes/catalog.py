@@ -139,7 +139,7 @@ def counter_with_fridge(rng: np.random.Generator) -> Group:
 
 def desk_block(rng: np.random.Generator, chairs: int) -> Group:
     """Two desks back to back with chairs on both long sides (open-plan offices)."""
-    bl, bd = _u(rng, 2.4, 3.2), _u(rng, 1.3, 1.6)
+    bl, bd = _u(rng, 2.2, 3.0), _u(rng, 1.3, 1.5)
     pieces = [Piece("desks", 0.0, 0.0, bl / 2, bd / 2, 0.0, _u(rng, 0.72, 0.76))]
     per_side = min(2, chairs // 2)
     for side in (-1, 1):

@@ -10,12 +10,13 @@ def inflated_free(grid: np.ndarray, radius: float, resolution: float) -> np.ndar
     """Cells where a disc of radius (m) fits: [H, W] bool.
 
     A cell is blocked when its centre lies within radius of an occupied cell's centre
-    (Euclidean distance transform of the free cells, in metres).
+    (Euclidean distance transform of the free cells), distance equal to radius included.
     """
     if not grid.any():
         return np.ones_like(grid, dtype=bool)
-    dist = ndimage.distance_transform_edt(~grid) * resolution
-    return dist > radius
+    dist = ndimage.distance_transform_edt(~grid)  # cells
+    # Compare in cells with a tolerance: 0.30 / 0.05 is 5.999... in floating point.
+    return dist > radius / resolution + 1e-6
 
 
 def interior_components(free: np.ndarray) -> tuple[np.ndarray, int]:

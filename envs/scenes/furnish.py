@@ -74,15 +74,23 @@ class Furnisher:
     """Places groups inside one room of a plan.
 
     room: its rect is the free interior (wall faces), metres. cap: most boxes this room may add.
+    gap: clearance between groups and from walls, metres (default cfg.furniture_gap).
     """
 
-    def __init__(self, plan: PlanBuilder, room: Room, rng: np.random.Generator, cap: int):
+    def __init__(
+        self,
+        plan: PlanBuilder,
+        room: Room,
+        rng: np.random.Generator,
+        cap: int,
+        gap: float | None = None,
+    ):
         self.plan = plan
         self.room = room
         self.rect = room.rect
         self.rng = rng
         self.cap = cap
-        self.gap = plan.cfg.furniture_gap
+        self.gap = plan.cfg.furniture_gap if gap is None else gap
         self.attach = plan.cfg.attach_dist
         self.placed: list[tuple[Obb, tuple[bool, bool, bool, bool]]] = []
         self.keepouts = [rect_obb(k) for k in plan.keepouts]

@@ -7,7 +7,7 @@ from operator import index
 
 import numpy as np
 
-from rtnav.envs.scenes import office
+from rtnav.envs.scenes import aliased, cluttered, degenerate, office
 from rtnav.envs.scenes.assemble import assemble
 from rtnav.envs.scenes.config import DEFAULT_CONFIG, SceneConfig
 from rtnav.envs.scenes.plan import LayoutError, PlanBuilder
@@ -19,6 +19,9 @@ Builder = Callable[[PlanBuilder, np.random.Generator], None]
 # families drawn with the same seed do not share random numbers)
 _FAMILIES: dict[str, tuple[Builder, int, int]] = {
     "office": (office.build, office.MAX_BOXES, 1),
+    "aliased": (aliased.build, aliased.MAX_BOXES, 2),
+    "degenerate": (degenerate.build, degenerate.MAX_BOXES, 3),
+    "cluttered": (cluttered.build, cluttered.MAX_BOXES, 4),
 }
 
 FAMILIES: tuple[str, ...] = tuple(_FAMILIES)

@@ -152,6 +152,7 @@ def _rooms(plan: PlanBuilder, lay: L.BandLayout, rng: np.random.Generator) -> No
                 x += p
             for cell in row:
                 _doors(plan, lay, cell, rng)
+            _through_rooms(plan, lay, row, rng)
             for left, right in zip(row, row[1:], strict=False):
                 if rng.random() < 0.2:
                     _internal_door(plan, lay, left, right, rng)
@@ -185,6 +186,29 @@ def _doors(plan: PlanBuilder, lay: L.BandLayout, cell: L.Cell, rng: np.random.Ge
         if at_edge and 0 <= nb < len(lay.columns) and lay.columns[nb].kind != "bands":
             if rng.random() < 0.4:
                 _side_door(plan, lay, cell, side, rng)
+
+
+def _through_rooms(plan, lay: L.BandLayout, row: list[L.Cell], rng: np.random.Generator) -> None:
+    """Rooms between two corridors: make sure some open onto both, so both are reachable.
+
+    Two rooms when no lobby or cross corridor joins the corridors, otherwise one.
+    """
+    k = row[0].strip
+    around = [lay.strips[kk].kind for kk in (k - 1, k + 1) if 0 <= kk < len(lay.strips)]
+    if around != ["corridor", "corridor"]:
+        return
+    halls = any(col.kind != "bands" for col in lay.columns)
+    need = min(len(row), 1 if halls else 2)
+    through = [c for c in row if {d.side for d in c.doors} >= {"S", "N"}]
+    others = [c for c in row if c not in through]
+    for i in rng.permutation(len(others))[: max(0, need - len(through))]:
+        cell = others[int(i)]
+        side = "N" if any(d.side == "S" for d in cell.doors) else "S"
+        x0, _, x1, _ = L.cell_rect(lay, cell)
+        w = 2 * int(rng.integers(plan.cfg.door_width_q[0] // 2, plan.cfg.door_width_q[1] // 2 + 1))
+        centre = L.door_centre(rng, x0, x1, w, plan.cfg.jamb_q)
+        if centre is not None:
+            cell.doors.append(L.DoorSpec(side, centre, w))
 
 
 def _side_door(plan, lay, cell: L.Cell, side: str, rng: np.random.Generator) -> None:

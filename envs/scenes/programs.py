@@ -88,7 +88,7 @@ def open_office(f: Furnisher, rng: np.random.Generator) -> None:
     yaw = _long_yaw(f)
     size = _extent(cat.desk_block(rng, 4), yaw)
     big = (size[0] + 0.1, size[1] + 0.1)
-    pitch = (big[0] + f.gap + 0.2, big[1] + f.gap + 0.3)
+    pitch = (big[0] + f.gap + 0.1, big[1] + f.gap + 0.1)
     f.lattice(lambda: cat.desk_block(rng, 4), pitch, big, lambda: yaw, jitter=0.05)
     for _ in range(2):
         f.against_wall(cat.cabinet(rng) if rng.random() < 0.5 else cat.bookshelf(rng))
@@ -155,14 +155,14 @@ def cafeteria(f: Furnisher, rng: np.random.Generator) -> None:
     """Serving counter along a wall and many small tables at loose angles."""
     f.against_wall(cat.counter_with_fridge(rng), corner=True)
     t = cat.dining_table(rng, 4)
-    size = 2 * math.hypot(t.hx, t.hy)
-    pitch = size + f.gap - 0.3  # turned tables rarely reach their diagonal both ways
+    size = 2 * max(t.hx, t.hy) + 0.1
+    pitch = size + f.gap + 0.1
     f.lattice(
         lambda: cat.dining_table(rng, int(rng.integers(2, 5))),
         (pitch, pitch),
         (size, size),
-        lambda: float(rng.uniform(-0.5, 0.5)),
-        jitter=0.2,
+        lambda: float(rng.uniform(-0.3, 0.3)),
+        jitter=0.15,
     )
     f.against_wall(cat.water_cooler(rng))
     f.against_wall(cat.plant(rng), corner=True)
@@ -232,12 +232,16 @@ PROGRAMS: dict[str, Program] = {
 }
 
 
-def furnish_rooms(plan, built, rng: np.random.Generator) -> None:
+def furnish_rooms(
+    plan, built, rng: np.random.Generator, gap: float | None = None, extra: Program | None = None
+) -> None:
     """Run each region's program, sharing the remaining box budget by floor area.
 
     built: layout.BuiltRoom list. Halls go first (lobbies are the most distinctive places),
     then rooms, corridors last with a small cap. Each room may take its area's share of what
     is left when its turn comes, so boxes an early room leaves unused pass to later ones.
+    gap: furniture clearance (default cfg.furniture_gap); extra: a second program run in
+    every room after its own (clutter).
     """
     order = sorted(
         (b for b in built if b.program in PROGRAMS),
@@ -251,7 +255,10 @@ def furnish_rooms(plan, built, rng: np.random.Generator) -> None:
             area = _area(b.room.rect)
             cap = math.ceil(plan.remaining() * area / max(left_area, 1e-9))
             left_area -= area
-        PROGRAMS[b.program](Furnisher(plan, b.room, rng, cap), rng)
+        f = Furnisher(plan, b.room, rng, cap, gap)
+        PROGRAMS[b.program](f, rng)
+        if extra is not None and b.program != "corridor":
+            extra(f, rng)
 
 
 def _area(rect: tuple[float, float, float, float]) -> float:
