@@ -12,7 +12,6 @@ import numpy as np
 
 from rtnav.envs.scenes import layout as L
 from rtnav.envs.scenes.furnish import Furnisher
-from rtnav.envs.scenes.office import even_q, q_of
 from rtnav.envs.scenes.plan import PlanBuilder
 from rtnav.envs.scenes.programs import PROGRAMS, furnish_rooms
 
@@ -29,20 +28,20 @@ def build(plan: PlanBuilder, rng: np.random.Generator) -> None:
     cfg = plan.cfg
     t = 4  # one thickness for every wall (quanta): keeps all modules congruent
     two = rng.random() < 0.4
-    mw = q_of(plan, float(rng.uniform(3.0, 4.5)))  # module width, centreline to centreline
-    md = q_of(plan, float(rng.uniform(4.0, 5.5)))  # module depth, centreline to centreline
-    cw = even_q(plan, rng, 1.6, 2.4) + t  # corridor strip
+    mw = L.q_of(plan, float(rng.uniform(3.0, 4.5)))  # module width, centreline to centreline
+    md = L.q_of(plan, float(rng.uniform(4.0, 5.5)))  # module depth, centreline to centreline
+    cw = L.even_q(plan, rng, 1.6, 2.4) + t  # corridor strip
     if two:
         pattern = ("corridor", "bands", "corridor")
         sides = ["N", None, "S", "N", None, "S"]  # doorway side of each strip (None: corridor)
-        n_range = (4, 6)
+        n_range = (4, 5)  # 16-20 modules: leaves each at least two pieces of furniture
     else:
         pattern = (("bands",), ("lobby", "bands"), ("corridor", "bands", "corridor"))[
             int(rng.integers(3))
         ]
         sides = ["N", None, "S"]
         n_range = (5, 8)
-    end = {"lobby": q_of(plan, float(rng.uniform(4.0, 6.0))), "corridor": cw}
+    end = {"lobby": L.q_of(plan, float(rng.uniform(4.0, 6.0))), "corridor": cw}
     ends = sum(end[k] for k in pattern if k != "bands")
     fit = [
         n

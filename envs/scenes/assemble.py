@@ -2,7 +2,8 @@
 
 The check: inflate the occupancy by the robot radius, label the free cells inside the outer
 walls, and require one piece that also holds every doorway's centre. When a pocket is cut
-off (or a doorway blocked), the furniture bordering it is removed and the check repeats;
+off (or a doorway blocked), the furniture between it and the main piece (within reach of
+both) is removed and the check repeats;
 walls are never moved, so a plan whose walls cut it apart fails with LayoutError and the
 generator draws a fresh layout.
 """
@@ -93,8 +94,9 @@ def assemble(plan: PlanBuilder) -> Scene:
         walls = np.array([b.kind == WALL for b in plan.boxes])
         if _split(boxes[walls], bounds, cfg):
             raise LayoutError("walls cut the free space apart")
-        culprits = _bordering(plan, problem, origin, reach)
+        near_problem = set(_bordering(plan, problem, origin, reach))
+        culprits = near_problem & set(_bordering(plan, main, origin, reach)) or near_problem
         if not culprits:
             raise LayoutError("walls cut the free space apart")
-        plan.boxes = [b for i, b in enumerate(plan.boxes) if i not in set(culprits)]
+        plan.boxes = [b for i, b in enumerate(plan.boxes) if i not in culprits]
     raise LayoutError("furniture repair did not converge")

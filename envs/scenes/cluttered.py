@@ -13,7 +13,6 @@ import numpy as np
 from rtnav.envs.scenes import catalog as cat
 from rtnav.envs.scenes import layout as L
 from rtnav.envs.scenes.furnish import Furnisher
-from rtnav.envs.scenes.office import even_q, q_of, split_evenly
 from rtnav.envs.scenes.plan import PlanBuilder
 from rtnav.envs.scenes.programs import furnish_rooms
 
@@ -50,22 +49,22 @@ def build(plan: PlanBuilder, rng: np.random.Generator) -> None:
     strips, y = [], 0
     for kind in ("rooms", "corridor", "rooms"):
         if kind == "corridor":
-            size = even_q(plan, rng, 1.8, 2.6) + t_in
+            size = L.even_q(plan, rng, 1.8, 2.6) + t_in
         else:
-            size = int(rng.integers(q_of(plan, 6.0), q_of(plan, 9.0) + 1))
+            size = int(rng.integers(L.q_of(plan, 6.0), L.q_of(plan, 9.0) + 1))
         name = (
             ("main corridor" if "corridor" in pattern else "corridor") if kind == "corridor" else ""
         )
         strips.append(L.Strip(kind, y, y + size, name))
         y += size
 
-    width = q_of(plan, float(rng.uniform(18.0, 28.0)))
+    width = L.q_of(plan, float(rng.uniform(18.0, 28.0)))
     fixed = {
-        "lobby": int(rng.integers(q_of(plan, 4.5), q_of(plan, 6.5) + 1)),
-        "corridor": even_q(plan, rng, 1.8, 2.4) + t_in,
+        "lobby": int(rng.integers(L.q_of(plan, 4.5), L.q_of(plan, 6.5) + 1)),
+        "corridor": L.even_q(plan, rng, 1.8, 2.4) + t_in,
     }
     sizes = [fixed.get(k, 0) for k in pattern]
-    share = iter(split_evenly(rng, width - sum(sizes), pattern.count("bands")))
+    share = iter(L.split_evenly(rng, width - sum(sizes), pattern.count("bands")))
     columns, x = [], 0
     for k, size in zip(pattern, sizes, strict=True):
         size = next(share) if k == "bands" else size
@@ -87,8 +86,8 @@ def build(plan: PlanBuilder, rng: np.random.Generator) -> None:
         for k, s in enumerate(strips):
             if s.kind != "rooms":
                 continue
-            total, hi = col.x1_q - col.x0_q, q_of(plan, 10.0)
-            lo = min(q_of(plan, 6.0), total // -(-total // hi))
+            total, hi = col.x1_q - col.x0_q, L.q_of(plan, 10.0)
+            lo = min(L.q_of(plan, 6.0), total // -(-total // hi))
             parts = L.split_run(rng, total, lo, hi)
             x0 = col.x0_q
             row = []

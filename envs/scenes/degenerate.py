@@ -11,7 +11,6 @@ from __future__ import annotations
 import numpy as np
 
 from rtnav.envs.scenes import layout as L
-from rtnav.envs.scenes.office import even_q, q_of
 from rtnav.envs.scenes.plan import PlanBuilder
 from rtnav.envs.scenes.programs import furnish_rooms
 
@@ -26,14 +25,14 @@ def build(plan: PlanBuilder, rng: np.random.Generator) -> None:
     t_in = int(rng.choice(cfg.inner_wall_q))
     t_out = cfg.outer_wall_q
     pattern = ("loop", "ladder", "spine")[int(rng.integers(3))]
-    cw = even_q(plan, rng, 1.6, 2.4) + t_in  # every corridor strip of the plan
+    cw = L.even_q(plan, rng, 1.6, 2.4) + t_in  # every corridor strip of the plan
 
     if pattern == "spine":
         kinds, depth = ["rooms", "corridor", "rooms"], (4.0, 7.0)
         corr_names = ["corridor"]
         columns_kinds = ("lobby", "bands", "lobby")
         end_names = ["west lobby", "east lobby"]
-        end_size = lambda: int(rng.integers(q_of(plan, 3.5), q_of(plan, 5.0) + 1))  # noqa: E731
+        end_size = lambda: int(rng.integers(L.q_of(plan, 3.5), L.q_of(plan, 5.0) + 1))  # noqa: E731
     else:
         if pattern == "loop":
             kinds, depth = ["corridor", "rooms", "corridor"], (4.0, 8.0)
@@ -50,11 +49,11 @@ def build(plan: PlanBuilder, rng: np.random.Generator) -> None:
         if kind == "corridor":
             size, name = cw, next(names)
         else:
-            size, name = int(rng.integers(q_of(plan, depth[0]), q_of(plan, depth[1]) + 1)), ""
+            size, name = int(rng.integers(L.q_of(plan, depth[0]), L.q_of(plan, depth[1]) + 1)), ""
         strips.append(L.Strip(kind, y, y + size, name))
         y += size
     # At least 20 m of corridor between its ends (spine: between the lobbies).
-    width = q_of(plan, float(rng.uniform(30.0 if pattern == "spine" else 28.0, 34.0)))
+    width = L.q_of(plan, float(rng.uniform(30.0 if pattern == "spine" else 28.0, 34.0)))
     ends = [end_size(), end_size()]
     bands = width - sum(ends)
     columns = [

@@ -97,6 +97,24 @@ def split_run(rng: np.random.Generator, total_q: int, lo_q: int, hi_q: int) -> l
     return parts
 
 
+def q_of(plan: PlanBuilder, metres: float) -> int:
+    """Metres -> nearest whole number of quanta."""
+    return int(round(metres / plan.cfg.quantum))
+
+
+def even_q(plan: PlanBuilder, rng: np.random.Generator, lo: float, hi: float) -> int:
+    """Random even number of quanta in [lo, hi] metres (even keeps half-widths on the lattice)."""
+    return 2 * int(rng.integers(q_of(plan, lo) // 2, q_of(plan, hi) // 2 + 1))
+
+
+def split_evenly(rng: np.random.Generator, total: int, n: int) -> list[int]:
+    """n lengths summing to total, each within 20 % of total / n."""
+    if n == 1:
+        return [total]
+    first = int(round(total / n * rng.uniform(0.8, 1.2)))
+    return [first] + split_evenly(rng, total - first, n - 1)
+
+
 def door_centre(
     rng: np.random.Generator, lo_q: int, hi_q: int, width_q: int, jamb_q: int
 ) -> int | None:

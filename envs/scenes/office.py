@@ -35,15 +35,6 @@ PATTERNS = (
 PATTERN_WEIGHTS = (0.22, 0.22, 0.1, 0.18, 0.18, 0.1)
 
 
-def q_of(plan: PlanBuilder, metres: float) -> int:
-    return int(round(metres / plan.cfg.quantum))
-
-
-def even_q(plan: PlanBuilder, rng: np.random.Generator, lo: float, hi: float) -> int:
-    """Random even number of quanta in [lo, hi] metres (even keeps half-widths on the lattice)."""
-    return 2 * int(rng.integers(q_of(plan, lo) // 2, q_of(plan, hi) // 2 + 1))
-
-
 def build(plan: PlanBuilder, rng: np.random.Generator) -> None:
     cfg = plan.cfg
     t_in = int(rng.choice(cfg.inner_wall_q))
@@ -65,22 +56,22 @@ def build(plan: PlanBuilder, rng: np.random.Generator) -> None:
     strips, y, names = [], 0, iter(corridor_names)
     for kind, d in zip(kinds, depths, strict=True):
         if kind == "corridor":
-            length = even_q(plan, rng, 1.6, 2.4) + t_in
+            length = L.even_q(plan, rng, 1.6, 2.4) + t_in
         else:
-            length = int(rng.integers(q_of(plan, d[0]), q_of(plan, d[1]) + 1))
+            length = int(rng.integers(L.q_of(plan, d[0]), L.q_of(plan, d[1]) + 1))
         strips.append(L.Strip(kind, y, y + length, next(names) if kind == "corridor" else ""))
         y += length
 
     # Columns west to east.
-    width = q_of(plan, float(rng.uniform(20.0, 33.0)))
+    width = L.q_of(plan, float(rng.uniform(20.0, 33.0)))
     fixed = {
-        "lobby": lambda: int(rng.integers(q_of(plan, 5.0), q_of(plan, 8.0) + 1)),
-        "corridor": lambda: even_q(plan, rng, 1.6, 2.2) + t_in,
+        "lobby": lambda: int(rng.integers(L.q_of(plan, 5.0), L.q_of(plan, 8.0) + 1)),
+        "corridor": lambda: L.even_q(plan, rng, 1.6, 2.2) + t_in,
     }
     sizes = [fixed[k]() if k in fixed else 0 for k in pattern]
     n_bands = pattern.count("bands")
     rest = width - sum(sizes)
-    share = split_evenly(rng, rest, n_bands)
+    share = L.split_evenly(rng, rest, n_bands)
     columns, x, bi = [], 0, 0
     for k, size in zip(pattern, sizes, strict=True):
         if k == "bands":
@@ -102,14 +93,6 @@ def build(plan: PlanBuilder, rng: np.random.Generator) -> None:
     furnish_rooms(plan, built, rng)
 
 
-def split_evenly(rng: np.random.Generator, total: int, n: int) -> list[int]:
-    """n lengths summing to total, each within 20 % of total / n."""
-    if n == 1:
-        return [total]
-    first = int(round(total / n * rng.uniform(0.8, 1.2)))
-    return [first] + split_evenly(rng, total - first, n - 1)
-
-
 def _rooms(plan: PlanBuilder, lay: L.BandLayout, rng: np.random.Generator) -> None:
     cfg = plan.cfg
     used: dict[str, int] = {}
@@ -121,7 +104,7 @@ def _rooms(plan: PlanBuilder, lay: L.BandLayout, rng: np.random.Generator) -> No
             if strip.kind != "rooms":
                 continue
             depth = (strip.y1_q - strip.y0_q) * cfg.quantum
-            parts = L.split_run(rng, col.x1_q - col.x0_q, q_of(plan, 3.2), q_of(plan, 6.5))
+            parts = L.split_run(rng, col.x1_q - col.x0_q, L.q_of(plan, 3.2), L.q_of(plan, 6.5))
             # Merge a pair now and then into an open-plan office.
             if depth >= 5.0 and len(parts) >= 3 and rng.random() < 0.35:
                 i = int(rng.integers(len(parts) - 1))

@@ -201,9 +201,12 @@ def lab(f: Furnisher, rng: np.random.Generator) -> None:
 
 
 def corridor(f: Furnisher, rng: np.random.Generator) -> None:
-    """A few pieces against corridor walls, only where the corridor stays wide enough."""
+    """A few pieces along one corridor wall, only where the corridor stays wide enough.
+
+    One wall only: pieces facing each other across the corridor would narrow it twice.
+    """
     narrow = min(f.width, f.depth)
-    long_sides = "SN" if f.width >= f.depth else "WE"
+    long_sides = ("SN" if f.width >= f.depth else "WE")[int(rng.integers(2))]
     for make in (cat.bench, cat.plant, cat.water_cooler):
         g = make(rng)
         if narrow - 2 * g.hy - 0.02 >= f.plan.cfg.corridor_clear and rng.random() < 0.5:

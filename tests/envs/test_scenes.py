@@ -334,3 +334,33 @@ def test_cluttered_denser_than_office(scenes):
     office = np.mean([density(scenes[("office", s)]) for s in SEEDS])
     cluttered = np.mean([density(scenes[("cluttered", s)]) for s in SEEDS])
     assert cluttered > 1.3 * office
+
+
+def _box_room(furniture_x: float | None, split_wall: bool):
+    """A 6 x 4 m walled room, optionally with a shelf or a wall across it at x = 3 m."""
+    from rtnav.envs.scenes.config import DEFAULT_CONFIG
+    from rtnav.envs.scenes.plan import PlanBuilder
+
+    plan = PlanBuilder("office", 0, 16, DEFAULT_CONFIG)
+    plan.bounds = (-0.1, -0.1, 6.1, 4.1)
+    plan.wall(True, 0, -2, 122, 4)
+    plan.wall(True, 80, -2, 122, 4)
+    plan.wall(False, 0, 0, 80, 4)
+    plan.wall(False, 120, 0, 80, 4)
+    plan.add_box(1.4, 2.0, 0.3, 0.3, 0.4, 0.8, FURNITURE, "armchair", "room")
+    if furniture_x is not None:  # wall to wall: cuts the room in two
+        plan.add_box(furniture_x, 2.0, 0.2, 2.0, 0.0, 1.9, FURNITURE, "shelf", "room")
+    if split_wall:
+        plan.wall(False, 60, 0, 80, 2)
+    return plan
+
+
+def test_assemble_removes_cutting_furniture_and_rejects_cutting_walls():
+    from rtnav.envs.scenes.assemble import assemble
+    from rtnav.envs.scenes.plan import LayoutError
+
+    scene = assemble(_box_room(3.0, False))
+    assert [lm.name for lm in scene.landmarks] == ["armchair"]  # the shelf went, not the chair
+    assert _main_free(scene)[1] == 1
+    with pytest.raises(LayoutError):
+        assemble(_box_room(None, True))
