@@ -39,8 +39,11 @@ def office(f: Furnisher, rng: np.random.Generator) -> None:
 def meeting_room(f: Furnisher, rng: np.random.Generator) -> None:
     long_side = max(f.width, f.depth) - 2 * f.gap - 1.2
     length = float(np.clip(long_side, 1.6, 3.2))
-    if not f.centre(cat.meeting_table(rng, 6, length), yaw=_long_yaw(f)):
-        f.centre(cat.meeting_table(rng, 2, 1.6), yaw=_long_yaw(f))
+    chairs = max(0, min(6, f.cap - 1))  # a tight box budget seats fewer
+    # Smaller rooms (or budgets) take a shorter table with fewer chairs.
+    for n, tl in ((chairs, length), (min(chairs, 2), 1.6), (0, 1.6)):
+        if f.centre(cat.meeting_table(rng, n, tl), yaw=_long_yaw(f)):
+            break
     if rng.random() < 0.6:
         f.against_wall(cat.cabinet(rng))
     if rng.random() < 0.5:
