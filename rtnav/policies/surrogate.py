@@ -65,8 +65,8 @@ class SurrogateConfig:
     mean_oscillation: float = 6.0  # decisions, mean oscillation episode
     mean_stagnation: float = 8.0  # decisions, mean stagnation episode
     mean_deviation: float = 12.0  # decisions, mean deviation stretch
-    mean_overshoot: float = 8.0  # decisions walked past the believed goal on a missed STOP
-    overshoot_distance: float = 5.0  # m beyond the goal it heads for while overshooting
+    min_overshoot: int = 4  # decisions walked past the believed goal on a missed STOP, least
+    mean_overshoot: float = 10.0  # decisions walked past the believed goal on a missed STOP
     oscillation_chunks: int = 2  # chunks of each oscillation turn (30 degree)
     hint_correction: float = 0.5  # fraction of the belief drift removed by acting on a hint
     route_seed: int = 20250  # seeds the per-route difficulty factor (a property of the route)
@@ -76,6 +76,11 @@ class SurrogateConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"SurrogateConfig.{name} must be > 0, got {getattr(self, name)}")
+        if not 1 <= self.min_overshoot <= self.mean_overshoot:
+            raise ValueError(
+                f"SurrogateConfig needs 1 <= min_overshoot <= mean_overshoot, got "
+                f"{self.min_overshoot} and {self.mean_overshoot}"
+            )
         for name in ("mean_oscillation", "mean_stagnation", "mean_deviation", "mean_overshoot"):
             if not getattr(self, name) >= 1:
                 raise ValueError(f"SurrogateConfig.{name} must be >= 1, got {getattr(self, name)}")
@@ -174,13 +179,13 @@ class SurrogatePolicy:
         """New leg on rows [B] bool: belief re-anchored, error processes and the leg's
         missed-STOP draw renewed. Other rows are returned unchanged."""
         rows = jnp.asarray(rows, bool)
-        mean = self.config.mean_overshoot
+        lo = self.config.min_overshoot
+        p = 1.0 / (self.config.mean_overshoot - lo + 1.0)
 
         def draws(row_id):
             k1, k2 = jax.random.split(jax.random.fold_in(key, row_id))
-            p = 1.0 / mean
-            n = jax.random.geometric(k2, p, dtype=jnp.int32) if p < 1 else jnp.int32(1)
-            return jax.random.uniform(k1, ()), n
+            extra = jax.random.geometric(k2, p, dtype=jnp.int32) if p < 1 else jnp.int32(1)
+            return jax.random.uniform(k1, ()), lo - 1 + extra
 
         u, n = jax.vmap(draws)(state.row_id)
         b = rows.shape[0]
@@ -278,7 +283,8 @@ class SurrogatePolicy:
         overshooting = missed & (past > 0)
         late_stop = overshooting & (past > st.overshoot_n)
 
-        beyond = obs.goal + pg.end_direction(line) * c.overshoot_distance
+        # Overshooting, it keeps heading the way the route ended.
+        beyond = belief[:2] + pg.end_direction(line) * c.lookahead
         target = jnp.where(overshooting, beyond, pg.point_at(line, progress + c.lookahead))
         bearing, _ = pg.body_bearing(belief, target)
         deviating = ep.dev_left > 0
