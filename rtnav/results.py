@@ -1,0 +1,100 @@
+"""A run directory: resolved config, per-batch Parquet tables, a manifest for --resume.
+
+Layout of `out/`:
+    config.json              the run's full resolved configuration
+    manifest.json            config hash and the finished batches
+    episodes/batch-NNNNN.parquet   one row per (episode, configuration)
+    steps/batch-NNNNN.parquet      one row per decision (the per-step decision log)
+Every file is written under a temporary name and renamed, and a batch enters the manifest
+only after both of its tables are on disk, so a killed run loses at most its current batch.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+MANIFEST = "manifest.json"
+CONFIG = "config.json"
+
+
+def _atomic_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def write_json(path: Path, obj) -> None:
+    _atomic_bytes(Path(path), (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+
+
+def write_parquet(path: Path, columns: dict[str, np.ndarray]) -> None:
+    """columns: name -> 1-D array (all the same length); written atomically."""
+    table = pa.table({k: pa.array(np.asarray(v)) for k, v in columns.items()})
+    tmp = Path(path).with_name(Path(path).name + ".tmp")
+    pq.write_table(table, tmp)
+    os.replace(tmp, path)
+
+
+def config_hash(config: dict) -> str:
+    blob = json.dumps(config, sort_keys=True).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]
+
+
+class RunDir:
+    """A run's output directory (see the module docstring)."""
+
+    def __init__(self, root: Path, config: dict, resume: bool):
+        self.root = Path(root)
+        self.config = config
+        self.hash = config_hash(config)
+        manifest_path = self.root / MANIFEST
+        if manifest_path.exists():
+            manifest = json.loads(manifest_path.read_text())
+            if not resume:
+                raise ValueError(
+                    f"{self.root} already holds a run; pass --resume to continue it or "
+                    "choose another --out"
+                )
+            if manifest.get("config_hash") != self.hash:
+                raise ValueError(
+                    f"{self.root} holds a run of another configuration "
+                    f"(hash {manifest.get('config_hash')} != {self.hash}); nothing was changed"
+                )
+            self.manifest = manifest
+        else:
+            if self.root.exists() and any(self.root.iterdir()) and not resume:
+                raise ValueError(f"{self.root} exists and is not an rtnav run directory")
+            self.manifest = {"config_hash": self.hash, "batches": {}}
+        (self.root / "episodes").mkdir(parents=True, exist_ok=True)
+        (self.root / "steps").mkdir(parents=True, exist_ok=True)
+        write_json(self.root / CONFIG, config)
+        write_json(manifest_path, self.manifest)
+
+    def finished(self) -> set[int]:
+        return {int(k) for k in self.manifest["batches"]}
+
+    def commit_batch(self, index: int, episodes: dict, steps: dict, info: dict) -> None:
+        name = f"batch-{index:05d}.parquet"
+        write_parquet(self.root / "episodes" / name, episodes)
+        write_parquet(self.root / "steps" / name, steps)
+        self.manifest["batches"][str(index)] = {"file": name, **info}
+        write_json(self.root / MANIFEST, self.manifest)
+
+    def episode_table(self) -> dict[str, np.ndarray]:
+        """All finished batches' episode rows, concatenated, in batch order."""
+        return read_tables(self.root / "episodes", sorted(self.finished()))
+
+
+def read_tables(folder: Path, batches: list[int]) -> dict[str, np.ndarray]:
+    tables = [pq.read_table(Path(folder) / f"batch-{i:05d}.parquet") for i in batches]
+    if not tables:
+        return {}
+    table = pa.concat_tables(tables)
+    return {name: table.column(name).to_numpy() for name in table.column_names}

@@ -1,0 +1,290 @@
+"""The batched rollout: per-row state of a leg and the compiled step that advances every row
+by one 0.5 s chunk (DESIGN.md "The data flow").
+
+Per chunk: rows whose action queue is empty decide (route estimate -> hint -> policy ->
+follower / arbiter / stuck recovery / verifier), then every row executes one chunk of its
+queued action, the LiDAR scans, Outbound rows record anchors, and the protocol accounts the
+chunk. An Outbound STOP within the success radius starts the in-place confirmation scan;
+when it completes the final anchor is recorded and the row is ready to Return.
+
+Rows are ordered so that the ones with an online (ICP) estimate come first: the tracker's
+registrations run on that static slice only, the oracle estimate (cheap) on all rows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from rtnav import decision, odometry, protocol, route_estimate, route_memory, route_tracker
+from rtnav.configurations import ESTIMATE_ONLINE
+from rtnav.envs import lidar
+from rtnav.envs.bodies.base import Body, BodyState
+from rtnav.kernels import pose2d
+from rtnav.kernels.voxel import voxel_downsample
+from rtnav.policies.actions import LEFT, chunk_command
+from rtnav.policies.base import RETURN, Observation, Policy
+from rtnav.reliability import GuardConfig
+from rtnav.tracker_config import TrackerConfig
+from rtnav.tracker_state import TrackerState, merge
+
+
+@struct.dataclass
+class LegSpec:
+    """What each row's current leg asks, [B] unless noted (fixed through the leg).
+
+    phase: OUTBOUND or RETURN. goal: [B, 2] world metres (Return: the Outbound start s0).
+    path: [B, W, 2] the leg instruction's route, world metres; path_mask: [B, W].
+    instruction_id: [B] index into the run's instruction table.
+    """
+
+    phase: jax.Array
+    goal: jax.Array
+    path: jax.Array
+    path_mask: jax.Array
+    instruction_id: jax.Array
+
+
+@struct.dataclass
+class Rollout:
+    """Everything that changes during a leg, leading axis B."""
+
+    body: BodyState
+    odom: odometry.Odometry
+    memory: route_memory.RouteMemory
+    tracker: TrackerState
+    interfaces: decision.InterfaceStates
+    policy: Any
+    scan_pts: jax.Array  # [B, P, 2] voxelised current scan, body frame
+    scan_mask: jax.Array  # [B, P]
+    queue_kind: jax.Array  # [B] int32 action being executed
+    queue_left: jax.Array  # [B] int32 chunks of it still to run
+    confirm_left: jax.Array  # [B] int32 chunks of the confirmation scan still to run
+    leg_step: jax.Array  # [B] int32 decisions taken in the leg
+    status: protocol.LegStatus
+    outbound_ok: jax.Array  # [B] bool: valid Outbound STOP within the radius
+    ready: jax.Array  # [B] bool: confirmation done, memory finalised
+    end_distance: jax.Array  # [B] m to the goal when the leg ended (NaN while running)
+
+
+@dataclass(frozen=True)
+class StepSettings:
+    """Static settings of the compiled chunk step."""
+
+    lidar: lidar.LidarConfig
+    protocol: protocol.ProtocolConfig
+    memory: route_memory.MemoryConfig
+    tracker: TrackerConfig
+    budget_chunks: int
+    n_online: int  # rows [0, n_online) use the online estimate
+
+
+def _rows(x: jax.Array, mask: jax.Array) -> jax.Array:
+    return mask.reshape((-1,) + (1,) * (x.ndim - 1))
+
+
+def select(mask: jax.Array, new, old):
+    """Tree-wise new where mask [B], else old."""
+    return jax.tree.map(lambda a, b: jnp.where(_rows(a, mask), a, b), new, old)
+
+
+def voxel_scan(scan: lidar.Scan, memory: route_memory.MemoryConfig) -> tuple[jax.Array, jax.Array]:
+    return voxel_downsample(scan.points, scan.mask, memory.voxel, memory.points)
+
+
+def _estimate(ro: Rollout, rc: decision.RowConfig, true_pose, rows, s: StepSettings):
+    """Route estimates of every row (online on the first n_online rows, oracle elsewhere) and
+    the tracker state updated on `rows`."""
+    tr_or, est = route_estimate.oracle_estimate(ro.memory, true_pose, ro.tracker, s.tracker)
+    tracker = merge(rows, tr_or, ro.tracker)
+    n = s.n_online
+    if n == 0:
+        return tracker, est
+    head = jax.tree.map(lambda x: x[:n], (ro.tracker, ro.memory, ro.odom))
+    guard = GuardConfig(thresholds=rc.thresholds[:n], mode=rc.gate[:n])
+    tr_on, est_on = route_tracker.track(
+        head[0], head[1], head[2], ro.scan_pts[:n], ro.scan_mask[:n], s.tracker, guard=guard
+    )
+    online = rc.estimate[:n] == ESTIMATE_ONLINE
+
+    def splice(full, part):
+        return full.at[:n].set(jnp.where(_rows(part, online), part, full[:n]))
+
+    est = jax.tree.map(splice, est, est_on)
+    tracker_on = merge(rows[:n] & online, tr_on, jax.tree.map(lambda x: x[:n], tracker))
+    tracker = jax.tree.map(lambda full, part: full.at[:n].set(part), tracker, tracker_on)
+    return tracker, est
+
+
+def chunk_step(
+    body: Body,
+    policy: Policy,
+    s: StepSettings,
+    world,
+    spec: LegSpec,
+    rc: decision.RowConfig,
+    ro: Rollout,
+    key: jax.Array,
+) -> tuple[Rollout, dict]:
+    """Advance every row by one chunk; returns the new rollout and this chunk's log [B]."""
+    k_pol, k_body, k_scan = jax.random.split(key, 3)
+    true_pose = body.pose(ro.body)
+    in_return = spec.phase == RETURN
+    deciding = ro.status.active & (ro.queue_left == 0)
+
+    tracker, est = _estimate(ro, rc, true_pose, deciding & in_return, s)
+    hint = decision.hint(est, rc, in_return)
+    obs = Observation(
+        phase=spec.phase,
+        leg_step=ro.leg_step,
+        instruction_id=spec.instruction_id,
+        path=spec.path,
+        path_mask=spec.path_mask,
+        goal=spec.goal,
+        pose=true_pose,
+        hint_shown=hint.shown,
+        hint_direction=hint.direction,
+        hint_bearing=est.bearing,
+        hint_distance=est.distance,
+        hint_remaining=est.remaining,
+    )
+    policy_new, proposal = policy.act(ro.policy, obs, k_pol)
+    outcome, interfaces = decision.after_policy(
+        proposal,
+        est,
+        rc,
+        in_return,
+        ro.interfaces,
+        ro.memory.pose[..., :2],
+        ro.memory.valid,
+        ro.odom.pose,
+        ro.scan_pts,
+        ro.scan_mask,
+    )
+    interfaces = select(deciding & in_return, interfaces, ro.interfaces)
+    policy_state = select(deciding, policy_new, ro.policy)
+    stop_exec = deciding & outcome.stop
+    queue_kind = jnp.where(deciding, outcome.kind, ro.queue_kind)
+    queue_left = jnp.where(deciding & ~outcome.stop, outcome.chunks, ro.queue_left)
+    queue_left = jnp.where(stop_exec, 0, queue_left)
+
+    goal_dist = jnp.linalg.norm(true_pose[:, :2] - spec.goal, axis=-1)
+    outbound_ok = ro.outbound_ok | (
+        stop_exec & ~in_return & (goal_dist <= s.protocol.success_radius)
+    )
+    starts_confirm = stop_exec & ~in_return & (goal_dist <= s.protocol.success_radius)
+    confirm_left = jnp.where(starts_confirm, s.protocol.confirm_chunks, ro.confirm_left)
+
+    confirming = confirm_left > 0
+    moving = (ro.status.active & ~stop_exec & (queue_left > 0)) | confirming
+    kind_now = jnp.where(confirming, LEFT, queue_kind)
+    cmd = chunk_command(kind_now) * moving[:, None].astype(jnp.float32)
+    body_state = body.step(world, ro.body, cmd, k_body)
+    odom = odometry.integrate_command(ro.odom, cmd, s.protocol.chunk_seconds)
+    queue_left = jnp.where(moving & ~confirming, queue_left - 1, queue_left)
+    confirm_left = jnp.where(confirming, confirm_left - 1, confirm_left)
+
+    scan = lidar.scan(world, body, body_state, k_scan, s.lidar)
+    pts, msk = voxel_scan(scan, s.memory)
+    new_pose = body.pose(body_state)
+    recording = ~in_return & ro.status.active & ~stop_exec
+    memory = route_memory.record(ro.memory, odom, pts, msk, new_pose, recording, s.memory)
+    finishing = confirming & (confirm_left == 0)
+    memory = route_memory.finalize(memory, odom, pts, msk, new_pose, finishing, s.memory)
+
+    moved = jnp.linalg.norm(new_pose[:, :2] - true_pose[:, :2], axis=-1)
+    turned = pose2d.wrap_angle(new_pose[:, 2] - true_pose[:, 2])
+    new_goal_dist = jnp.linalg.norm(new_pose[:, :2] - spec.goal, axis=-1)
+    status = protocol.after_chunk(
+        ro.status,
+        stop_exec,
+        moved,
+        turned,
+        new_goal_dist,
+        s.budget_chunks,
+        body_state.fallen,
+        s.protocol,
+    )
+    ended = ro.status.active & ~status.active
+    end_distance = jnp.where(ended, jnp.where(stop_exec, goal_dist, new_goal_dist), ro.end_distance)
+
+    target_true = route_memory.take(ro.memory.true_pose, est.anchor_index)
+    rel_true = pose2d.compose(pose2d.invert(true_pose), target_true)
+    log = {
+        "deciding": deciding,
+        "active": ro.status.active,
+        "x": true_pose[:, 0],
+        "y": true_pose[:, 1],
+        "yaw": true_pose[:, 2],
+        "goal_distance": goal_dist,
+        "proposed_kind": outcome.proposed_kind,
+        "proposed_chunks": outcome.proposed_chunks,
+        "policy_kind": proposal.kind,
+        "kind": outcome.kind,
+        "chunks": outcome.chunks,
+        "stop": stop_exec,
+        "hint_shown": hint.shown,
+        "hint_reason": hint.reason,
+        "arbiter_reason": outcome.arbiter_reason,
+        "overridden": outcome.overridden,
+        "stuck_reason": outcome.stuck_reason,
+        "verifier_reason": outcome.verifier_reason,
+        "follower_reason": outcome.follower_reason,
+        "track_outcome": est.outcome,
+        "anchor_index": est.anchor_index,
+        "bearing": est.bearing,
+        "distance": est.distance,
+        "home_distance": est.home_distance,
+        "confidence": est.confidence,
+        "r_pose": est.reliability[:, 0],
+        "r_bearing": est.reliability[:, 1],
+        "r_distance": est.reliability[:, 2],
+        "true_bearing": jnp.arctan2(rel_true[:, 1], rel_true[:, 0]),
+        "true_distance": jnp.linalg.norm(rel_true[:, :2], axis=-1),
+        "registrations": est.registrations,
+        "contacts": body_state.contacts,
+    }
+    new = Rollout(
+        body=body_state,
+        odom=odom,
+        memory=memory,
+        tracker=tracker,
+        interfaces=interfaces,
+        policy=policy_state,
+        scan_pts=pts,
+        scan_mask=msk,
+        queue_kind=queue_kind,
+        queue_left=queue_left,
+        confirm_left=confirm_left,
+        leg_step=ro.leg_step + deciding.astype(jnp.int32),
+        status=status,
+        outbound_ok=outbound_ok,
+        ready=ro.ready | finishing,
+        end_distance=end_distance,
+    )
+    return new, log
+
+
+def running(ro: Rollout) -> jax.Array:
+    """Scalar bool: some row still acts or confirms."""
+    return jnp.any(ro.status.active | (ro.confirm_left > 0))
+
+
+def make_block(body: Body, policy: Policy, s: StepSettings, length: int):
+    """A jitted function advancing `length` chunks: (world, spec, rc, ro, key, t0) ->
+    (ro, logs with leading axis [length, B])."""
+
+    def block(world, spec, rc, ro, key, t0):
+        def one(carry, t):
+            ro = carry
+            ro, log = chunk_step(body, policy, s, world, spec, rc, ro, jax.random.fold_in(key, t))
+            log["t"] = jnp.full(ro.leg_step.shape, t, jnp.int32)
+            return ro, log
+
+        return jax.lax.scan(one, ro, t0 + jnp.arange(length))
+
+    return jax.jit(block)
