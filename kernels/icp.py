@@ -17,7 +17,9 @@ neighbouring sample). The 15 deg global seeds find the right basin; a fine re-se
 best pose (`tracking_seeds`, offsets 2 deg apart) then reaches the few-millimetre answer.
 
 Points are put in a canonical order (valid first, then by x, then y) before matching, so
-results do not depend on the order of the input points, and masked points never count.
+results do not depend on the order of the input points, and masked points never count: both
+hold bit for bit (sums over points use a fixed pairwise tree). Registering a row inside a
+batch of another size may differ in the last float32 bits (XLA's code differs per shape).
 """
 
 from __future__ import annotations

@@ -53,3 +53,29 @@ def test_padding_and_shuffle_change_nothing(scene, layout):
             np.asarray(getattr(base, name)), np.asarray(getattr(moved, name)), err_msg=name
         )
     assert int(base.inliers.max()) > 10  # the scene does register: the check is not vacuous
+
+
+def _same(base, other, exact: bool) -> None:
+    for name in base.__dataclass_fields__:
+        x, y = np.asarray(getattr(base, name)), np.asarray(getattr(other, name))
+        if exact or x.dtype.kind in "biu":
+            np.testing.assert_array_equal(x, y, err_msg=name)
+        else:
+            np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-5, err_msg=name)
+
+
+def test_speed_settings_change_nothing():
+    """Search formulation and unroll width change no bit; row chunking only float32 rounding
+    (XLA may round the same row differently inside batches of other sizes)."""
+    rows = [_scene(seed) for seed in (1, 2, 3)]
+    s, sm, a, am = (np.concatenate(x) for x in zip(*rows, strict=True))
+    init = np.asarray(icp.broadcast_seeds(icp.yaw_seeds(S), 3, 2))
+    base = _register(s, sm, a, am, init)
+    variants = (
+        (icp.ICPConfig(nn_method="dense"), True),
+        (icp.ICPConfig(nn_block=7), True),
+        (icp.ICPConfig(max_queries_per_chunk=2 * S * BASE), False),  # 3 chunks of one row
+    )
+    for cfg, exact in variants:
+        other = jax.jit(lambda *x, cfg=cfg: icp.register(*x, cfg))(s, sm, a, am, init)
+        _same(base, other, exact)
