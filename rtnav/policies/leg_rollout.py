@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from rtnav.envs.bodies.base import Body, BodyState
+from rtnav.envs.bodies.base import Body
 from rtnav.envs.world import World
 from rtnav.policies import path_geometry as pg
 from rtnav.policies.actions import FORWARD, LEFT, STOP, bearing_class, chunk_command
@@ -76,8 +76,9 @@ def path_hint(
 
 
 def make_leg_rollout(policy: Policy, body: Body, config: RolloutConfig | None = None):
-    """Jitted fn(world, policy_state, body_state, path [B, W, 2], path_mask [B, W],
-    phase [B] int32, hints_on [B] bool, key) -> LegResult. The goal is the path's end."""
+    """Jitted fn(world, policy_state, starts [B, 3], path [B, W, 2], path_mask [B, W],
+    phase [B] int32, hints_on [B] bool, key) -> LegResult. The body starts at rest at
+    `starts` (x, y, yaw); the goal is the path's end."""
     if not policy.jittable:
         raise ValueError(f"policy {policy.name!r} is not jittable")
     cfg = config or RolloutConfig()
@@ -85,7 +86,7 @@ def make_leg_rollout(policy: Policy, body: Body, config: RolloutConfig | None = 
     def rollout(
         world: World,
         policy_state: Any,
-        body_state: BodyState,
+        starts: jax.Array,
         path: jax.Array,
         path_mask: jax.Array,
         phase: jax.Array,
@@ -136,6 +137,8 @@ def make_leg_rollout(policy: Policy, body: Body, config: RolloutConfig | None = 
             decided = jnp.where(need, act.kind, -1).astype(jnp.int32)
             return (pstate, bstate, q_kind, q_left, n_dec, stopped, h_prog), (pose, decided)
 
+        # Initialised inside the same compiled function: one compile instead of two.
+        body_state = body.init(world, starts, jax.random.fold_in(key, 2 * cfg.chunks))
         carry = (
             policy_state,
             body_state,

@@ -65,8 +65,8 @@ class SurrogateConfig:
     mean_oscillation: float = 6.0  # decisions, mean oscillation episode
     mean_stagnation: float = 8.0  # decisions, mean stagnation episode
     mean_deviation: float = 12.0  # decisions, mean deviation stretch
-    min_overshoot: int = 4  # decisions walked past the believed goal on a missed STOP, least
-    mean_overshoot: float = 10.0  # decisions walked past the believed goal on a missed STOP
+    min_overshoot: int = 6  # least decisions walked past the believed goal on a missed STOP
+    mean_overshoot: float = 12.0  # mean decisions walked past the believed goal on a missed STOP
     oscillation_chunks: int = 2  # chunks of each oscillation turn (30 degree)
     hint_correction: float = 0.5  # fraction of the belief drift removed by acting on a hint
     route_seed: int = 20250  # seeds the per-route difficulty factor (a property of the route)
@@ -105,7 +105,8 @@ class SurrogateState:
     params: RowParams, [B] per field.
     fresh: [B] bool, no decision yet in this leg (the belief anchors at the first one).
     prev_pose: [B, 3] true pose at the previous decision (odometry increments).
-    drift: [B, 3] belief minus truth (x m, y m, yaw rad).
+    drift: [B, 3] belief minus truth (x m, y m, yaw rad), a deviation stretch's bias aside.
+    bias: [B] rad, the deviation bias on the belief's heading at the previous decision.
     progress: [B] m along the route of the believed position, non-decreasing within a leg.
     episodes: ErrorEpisodes, [B] per field.
     missed_u: [B] uniform draw of the leg; the leg misses its STOP if below the chance.
@@ -119,6 +120,7 @@ class SurrogateState:
     fresh: jax.Array
     prev_pose: jax.Array
     drift: jax.Array
+    bias: jax.Array
     progress: jax.Array
     episodes: ErrorEpisodes
     missed_u: jax.Array
@@ -166,6 +168,7 @@ class SurrogatePolicy:
             fresh=jnp.ones((batch,), bool),
             prev_pose=jnp.zeros((batch, 3), jnp.float32),
             drift=jnp.zeros((batch, 3), jnp.float32),
+            bias=z,
             progress=z,
             episodes=ErrorEpisodes.zeros((batch,)),
             missed_u=z,
@@ -183,11 +186,12 @@ class SurrogatePolicy:
         p = 1.0 / (self.config.mean_overshoot - lo + 1.0)
 
         def draws(row_id):
-            k1, k2 = jax.random.split(jax.random.fold_in(key, row_id))
+            k1, k2, k3 = jax.random.split(jax.random.fold_in(key, row_id), 3)
             extra = jax.random.geometric(k2, p, dtype=jnp.int32) if p < 1 else jnp.int32(1)
-            return jax.random.uniform(k1, ()), lo - 1 + extra
+            sign = jnp.where(jax.random.bernoulli(k3), 1, -1).astype(jnp.int32)
+            return jax.random.uniform(k1, ()), lo - 1 + extra, sign
 
-        u, n = jax.vmap(draws)(state.row_id)
+        u, n, sign = jax.vmap(draws)(state.row_id)
         b = rows.shape[0]
         fresh = SurrogateState(
             row_id=state.row_id,
@@ -195,8 +199,9 @@ class SurrogatePolicy:
             fresh=jnp.ones((b,), bool),
             prev_pose=jnp.zeros((b, 3), jnp.float32),
             drift=jnp.zeros((b, 3), jnp.float32),
+            bias=jnp.zeros((b,), jnp.float32),
             progress=jnp.zeros((b,), jnp.float32),
-            episodes=ErrorEpisodes.zeros((b,)),
+            episodes=ErrorEpisodes.zeros((b,)).replace(osc_sign=sign),
             missed_u=u.astype(jnp.float32),
             overshoot_n=n,
             past_goal=jnp.zeros((b,), jnp.int32),
@@ -240,32 +245,6 @@ class SurrogatePolicy:
         def hazard(h):
             return jnp.clip(h * leg * route * horizon, 0.0, c.max_hazard)
 
-        # Odometry-like belief drift from the true motion since the previous decision.
-        prev = jnp.where(st.fresh, pose, st.prev_pose)
-        delta = pose[:2] - prev[:2]
-        dist = jnp.linalg.norm(delta)
-        dturn = jnp.abs(wrap_angle(pose[2] - prev[2]))
-        sigma = p.drift_rate * leg * route
-        n = jax.random.normal(k_drift, (3,))
-        e_yaw = st.drift[2]
-        e_xy = (
-            st.drift[:2]
-            + _rotate(delta, e_yaw)
-            - delta
-            + sigma * c.position_ratio * jnp.sqrt(dist) * n[1:]
-        )
-        e_yaw = e_yaw + sigma * jnp.sqrt(dist + c.turn_drift * dturn) * n[0]
-        drift = jnp.where(st.fresh, 0.0, jnp.concatenate([e_xy, e_yaw[None]]))
-
-        comply = obs.hint_shown & (jax.random.uniform(k_hint, ()) < p.hint_compliance)
-        drift = jnp.where(comply, drift * (1.0 - c.hint_correction), drift)
-        belief = jnp.concatenate([pose[:2] + drift[:2], wrap_angle(pose[2] + drift[2])[None]])
-
-        s, _ = pg.project(line, belief[:2], st.progress, st.progress + c.search_ahead)
-        progress = jnp.maximum(st.progress, s)
-        goal_dist = jnp.linalg.norm(obs.goal - belief[:2])
-        at_goal = goal_dist <= c.stop_radius
-
         ep = draw_episodes(
             st.episodes,
             hazard(p.oscillation_hazard),
@@ -276,6 +255,38 @@ class SurrogatePolicy:
             c.mean_stagnation,
             c.mean_deviation,
         )
+        comply = obs.hint_shown & (jax.random.uniform(k_hint, ()) < p.hint_compliance)
+        # Acting on a hint ends a deviation stretch: the hint says which way the route goes.
+        ep = ep.replace(dev_left=jnp.where(comply, 0, ep.dev_left))
+        deviating = ep.dev_left > 0
+        bias = jnp.where(deviating, ep.dev_sign * jnp.deg2rad(p.deviation_deg), 0.0)
+
+        # Odometry-like belief drift from the true motion since the previous decision, which
+        # was integrated with the heading error of that decision (a deviation stretch's bias
+        # included, so a stretch leaves a position error behind).
+        prev = jnp.where(st.fresh, pose, st.prev_pose)
+        delta = pose[:2] - prev[:2]
+        dist = jnp.linalg.norm(delta)
+        dturn = jnp.abs(wrap_angle(pose[2] - prev[2]))
+        sigma = p.drift_rate * leg * route
+        n = jax.random.normal(k_drift, (3,))
+        e_yaw = st.drift[2]
+        e_xy = (
+            st.drift[:2]
+            + _rotate(delta, e_yaw + st.bias)
+            - delta
+            + sigma * c.position_ratio * jnp.sqrt(dist) * n[1:]
+        )
+        e_yaw = e_yaw + sigma * jnp.sqrt(dist + c.turn_drift * dturn) * n[0]
+        drift = jnp.where(st.fresh, 0.0, jnp.concatenate([e_xy, e_yaw[None]]))
+        drift = jnp.where(comply, drift * (1.0 - c.hint_correction), drift)
+        belief_yaw = wrap_angle(pose[2] + drift[2] + bias)
+        belief = jnp.concatenate([pose[:2] + drift[:2], belief_yaw[None]])
+
+        s, _ = pg.project(line, belief[:2], st.progress, st.progress + c.search_ahead)
+        progress = jnp.maximum(st.progress, s)
+        goal_dist = jnp.linalg.norm(obs.goal - belief[:2])
+        at_goal = goal_dist <= c.stop_radius
 
         # Missed STOP: once its belief reaches the goal it walks on for overshoot_n decisions.
         missed = st.missed_u < jnp.clip(p.missed_stop_prob * leg * route, 0.0, 1.0)
@@ -287,9 +298,6 @@ class SurrogatePolicy:
         beyond = belief[:2] + pg.end_direction(line) * c.lookahead
         target = jnp.where(overshooting, beyond, pg.point_at(line, progress + c.lookahead))
         bearing, _ = pg.body_bearing(belief, target)
-        deviating = ep.dev_left > 0
-        bias = jnp.where(deviating, ep.dev_sign * jnp.deg2rad(p.deviation_deg), 0.0)
-        bearing = wrap_angle(bearing + bias)
         fwd = jnp.where(overshooting, MAX_CHUNKS, forward_chunks(goal_dist, c.stop_radius))
         route_kind, route_chunks = action_toward(bearing, c.turn_deg, fwd)
 
@@ -345,6 +353,7 @@ class SurrogatePolicy:
             fresh=jnp.bool_(False),
             prev_pose=pose,
             drift=drift.astype(jnp.float32),
+            bias=bias.astype(jnp.float32),
             progress=progress.astype(jnp.float32),
             episodes=tick_episodes(ep),
             past_goal=past.astype(jnp.int32),

@@ -36,7 +36,8 @@ class ErrorEpisodes:
     """Active error episodes of a row (scalars inside the vmapped decision; [B] outside).
 
     osc_left / stag_left / dev_left: int32 decisions left in each episode (0: inactive).
-    osc_sign: int32 +1 (next oscillation turn is LEFT) or -1 (RIGHT).
+    osc_sign: int32 +1 (next oscillation turn is LEFT) or -1 (RIGHT); drawn per leg, then
+        flipped by every oscillation decision.
     dev_sign: float32 +1 / -1 side of the deviation bias (+ = left).
     """
 
@@ -82,11 +83,11 @@ def draw_episodes(
     start_osc = free & (u[0] < osc_hazard)
     start_stag = free & ~start_osc & (u[1] < stag_hazard)
     start_dev = (ep.dev_left == 0) & (u[2] < dev_hazard)
-    side = jnp.where(jax.random.bernoulli(k[1]), 1, -1).astype(jnp.int32)
     dev_side = jnp.where(jax.random.bernoulli(k[2]), 1.0, -1.0).astype(jnp.float32)
     return ErrorEpisodes(
         osc_left=jnp.where(start_osc, _duration(k[3], mean_osc), ep.osc_left),
-        osc_sign=jnp.where(start_osc, side, ep.osc_sign),
+        # The turn sign carries over (drawn at reset), so back-to-back episodes still alternate.
+        osc_sign=ep.osc_sign,
         stag_left=jnp.where(start_stag, _duration(k[4], mean_stag), ep.stag_left),
         dev_left=jnp.where(start_dev, _duration(k[5], mean_dev), ep.dev_left),
         dev_sign=jnp.where(start_dev, dev_side, ep.dev_sign),

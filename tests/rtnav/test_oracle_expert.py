@@ -193,7 +193,6 @@ def test_oracle_completes_office_legs_closed_loop():
     scenes = [make_scene("office", s) for s in range(B)]
     world, _ = build_world(scenes, body)
     policy = OracleExpert()
-    init = jax.jit(body.init)
     rollout = make_leg_rollout(policy, body, RolloutConfig(chunks=CHUNKS))
     ok, total, lengths = 0, 0, []
     for r in range(ROUNDS):
@@ -207,7 +206,7 @@ def test_oracle_completes_office_legs_closed_loop():
         res = rollout(
             world,
             policy.init(B, key),
-            init(world, starts, key),
+            starts,
             path,
             mask,
             jnp.full((B,), OUTBOUND, jnp.int32),
