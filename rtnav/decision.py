@@ -147,7 +147,9 @@ def after_policy(
         est.confidence,
         est.home_distance,
         est.home_bearing,
-        est.distance,
+        # The anchor-close streak needs the robot near home, not merely near an anchor that
+        # lies near home (which would force STOPs up to twice the radius from s0).
+        est.home_distance,
         est.anchor_from_start,
         guard_ok=est.guard.force_stop & est.guard.stop_veto,
         enabled=rc.verifier & in_return,

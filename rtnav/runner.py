@@ -10,6 +10,7 @@ starts, and `resume` skips the batches already in the run directory's manifest.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -48,6 +49,7 @@ class LegResult:
     final: Rollout
     logs: dict[str, np.ndarray]
     spec: LegSpec
+    seconds: list[float]  # wall time of each compiled block (the first includes compiling)
 
 
 @dataclass
@@ -118,16 +120,24 @@ def _run_leg(engine: Engine, world, spec, rc, ro, key, n_online, leg, progress) 
         engine.protocol.outbound_budget_s if leg == OUTBOUND else engine.protocol.return_budget_s
     )
     max_chunks = engine.protocol.chunks(budget) + engine.protocol.confirm_chunks + 1
+    # Commit every input to one device: jit keys its cache on commitment, and outputs come
+    # back committed, so uncommitted first inputs would compile the block twice.
+    dev = jax.devices()[0]
+    world, spec, rc, ro, key = jax.device_put((world, spec, rc, ro, key), dev)
     logs: list[dict] = []
+    timings: list[float] = []
     t = 0
     while t < max_chunks and bool(running(ro)):
-        ro, log = block(world, spec, rc, ro, key, jnp.int32(t))
+        tic = time.perf_counter()
+        ro, log = block(world, spec, rc, ro, key, jax.device_put(jnp.int32(t), dev))
+        jax.block_until_ready(ro.status.active)
+        timings.append(time.perf_counter() - tic)
         logs.append(jax.tree.map(np.asarray, log))
         t += engine.runner.block_chunks
         if progress is not None:
             progress(engine.runner.block_chunks)
     stacked = {k: np.concatenate([lg[k] for lg in logs], axis=0) for k in logs[0]}
-    return LegResult(final=jax.tree.map(np.asarray, ro), logs=stacked, spec=spec)
+    return LegResult(final=jax.tree.map(np.asarray, ro), logs=stacked, spec=spec, seconds=timings)
 
 
 def _initial(engine: Engine, world, starts: np.ndarray, key, goal_distance) -> Rollout:
