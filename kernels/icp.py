@@ -32,7 +32,7 @@ from flax import struct
 
 from rtnav.kernels import basins, pose2d
 from rtnav.kernels.icp_config import ICPConfig
-from rtnav.kernels.nearest import nearest
+from rtnav.kernels.nearest import nearest, nearest_stream_prefix
 
 DEFAULT_ICP = ICPConfig()
 """The paper defaults."""
@@ -130,20 +130,30 @@ def _canonical(points: jnp.ndarray, mask: jnp.ndarray) -> tuple[jnp.ndarray, jnp
     return jnp.stack([x, y], axis=-1), ~inv
 
 
-def _correspond(pose, src, tgt, tmask, cfg: ICPConfig):
-    """Nearest scan point of every transformed anchor point. Returns (d2, matched [.., 2], ok)."""
+def _correspond(pose, src, n_src_max, tgt, tmask, cfg: ICPConfig):
+    """Nearest scan point of every transformed anchor point. Returns (d2, matched [.., 2], ok).
+
+    n_src_max: the batch's largest valid anchor count; anchor points are canonical (valid
+    first), so the "stream" search skips every index past it.
+    """
     b, c, s = pose.shape[:3]
     p = src.shape[-2]
     q = pose2d.apply(pose, src[:, :, None])  # [B, C, S, P, 2]
-    d2, idx = nearest(
-        q.reshape(b, c * s * p, 2), tgt, tmask, cfg.max_correspondence, cfg.nn_method, cfg.nn_block
-    )
-    safe = jnp.maximum(idx, 0)
-    mx = jnp.take_along_axis(tgt[..., 0], safe, axis=1)
-    my = jnp.take_along_axis(tgt[..., 1], safe, axis=1)
     shape = (b, c, s, p)
-    matched = jnp.stack([mx.reshape(shape), my.reshape(shape)], axis=-1)
-    return d2.reshape(shape), matched, (idx >= 0).reshape(shape)
+    if cfg.nn_method == "stream":
+        grouped = jnp.moveaxis(q, 3, 1).reshape(b, p, c * s, 2)
+        d2, idx = nearest_stream_prefix(
+            grouped, n_src_max, tgt, tmask, cfg.max_correspondence, cfg.nn_block
+        )
+        d2 = jnp.moveaxis(d2.reshape(b, p, c, s), 1, 3)
+        idx = jnp.moveaxis(idx.reshape(b, p, c, s), 1, 3)
+    else:
+        d2, idx = nearest(q.reshape(b, c * s * p, 2), tgt, tmask, cfg.max_correspondence, "dense")
+        d2, idx = d2.reshape(shape), idx.reshape(shape)
+    safe = jnp.maximum(idx, 0).reshape(b, -1)
+    mx = jnp.take_along_axis(tgt[..., 0], safe, axis=1).reshape(shape)
+    my = jnp.take_along_axis(tgt[..., 1], safe, axis=1).reshape(shape)
+    return d2, jnp.stack([mx, my], axis=-1), idx >= 0
 
 
 def _solve(src, matched, w):
@@ -174,6 +184,7 @@ def _iterate(src, smask, tgt, tmask, init, cfg: ICPConfig):
     """Runs the ICP loop; returns (pose, iterations, converged, d2, ok) at the final pose."""
     sm = smask[:, :, None, :]
     src_b = src[:, :, None]
+    n_src_max = jnp.max(jnp.sum(smask, axis=-1))
 
     def cond(carry):
         it, _, done, _, _ = carry
@@ -181,7 +192,7 @@ def _iterate(src, smask, tgt, tmask, init, cfg: ICPConfig):
 
     def body(carry):
         it, pose, done, conv, iters = carry
-        _, matched, ok = _correspond(pose, src, tgt, tmask, cfg)
+        _, matched, ok = _correspond(pose, src, n_src_max, tgt, tmask, cfg)
         new, n = _solve(src_b, matched, (ok & sm).astype(jnp.float32))
         step = ~done & (n >= cfg.min_correspondences)
         new = jnp.where(step[..., None], new, pose)
@@ -200,7 +211,7 @@ def _iterate(src, smask, tgt, tmask, init, cfg: ICPConfig):
         jnp.zeros(shape, jnp.int32),
     )
     _, pose, _, conv, iters = jax.lax.while_loop(cond, body, carry)
-    d2, _, ok = _correspond(pose, src, tgt, tmask, cfg)
+    d2, _, ok = _correspond(pose, src, n_src_max, tgt, tmask, cfg)
     return pose, iters, conv, d2, ok & sm
 
 

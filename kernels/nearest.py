@@ -9,7 +9,9 @@ Two formulations of the same brute force:
 - ``"stream"`` (default) walks the valid targets in blocks of ``block`` with a running
   (min, argmin) per query, so each step is an elementwise pass over the queries that XLA
   vectorises, memory stays O(queries), and the trip count is the batch's largest valid target
-  count rather than the padded capacity. Measured ~6 G pairs/s on 2 CPU cores.
+  count rather than the padded capacity. Measured 4-6 G pairs/s on 2 CPU cores, against
+  0.07-0.2 G pairs/s for the [Q, P] broadcast formulations. `nearest_stream_prefix` also
+  skips queries past a valid prefix (the masked anchor points of ICP).
 - ``"dense"`` materialises [Q, P] distance tiles and reduces them (variadic min/argmin);
   ~0.8 G pairs/s on the same cores; kept as the reference formulation and for accelerators.
 """
@@ -30,17 +32,11 @@ def _threshold(radius: float) -> jnp.ndarray:
     return jnp.nextafter(r2, jnp.float32(jnp.inf))
 
 
-def nearest_stream(
-    queries: jnp.ndarray,
-    targets: jnp.ndarray,
-    target_mask: jnp.ndarray,
-    radius: float,
-    block: int = 32,
-) -> tuple[jnp.ndarray, jnp.ndarray]:
-    """Exact radius-limited nearest neighbour by streaming over targets.
+def _prepare_targets(targets, target_mask, block: int):
+    """Valid targets first (stable, so index order is kept) in blocks of `block`.
 
-    queries: [B, Q, 2] metres; targets: [B, P, 2] metres; target_mask: [B, P] bool.
-    Returns (d2 [B, Q] squared metres, +inf where unmatched; index [B, Q] int32, -1 unmatched).
+    Returns (tx, ty [B, nblk, block], order [B, nblk * block], n_blocks): the loop then stops
+    after the batch's largest valid count instead of the capacity.
     """
     b, p = target_mask.shape
     nblk = -(-p // block)
@@ -50,15 +46,15 @@ def nearest_stream(
     if pad:
         tx = jnp.pad(tx, ((0, 0), (0, pad)), constant_values=_FAR)
         ty = jnp.pad(ty, ((0, 0), (0, pad)), constant_values=_FAR)
-    # Valid targets first (stable, so index order is kept): the loop then stops after the
-    # batch's largest valid count instead of the capacity.
     order = jnp.argsort(~jnp.pad(target_mask, ((0, 0), (0, pad))), axis=-1, stable=True)
     tx = jnp.take_along_axis(tx, order, axis=-1).reshape(b, nblk, block)
     ty = jnp.take_along_axis(ty, order, axis=-1).reshape(b, nblk, block)
     n_blocks = -(-jnp.max(jnp.sum(target_mask, axis=-1)) // block)
-    qx = queries[..., 0]
-    qy = queries[..., 1]
-    thr = _threshold(radius)
+    return tx, ty, order, n_blocks
+
+
+def _stream(qx, qy, tx, ty, n_blocks, thr, block: int):
+    """Running (min d2, argmin) of queries [B, Q] over the first n_blocks target blocks."""
 
     def body(k, carry):
         best, arg = carry
@@ -72,11 +68,70 @@ def nearest_stream(
         return best, arg
 
     init = (jnp.full(qx.shape, thr, jnp.float32), jnp.full(qx.shape, -1, jnp.int32))
-    best, arg = jax.lax.fori_loop(0, n_blocks, body, init)
+    return jax.lax.fori_loop(0, n_blocks, body, init)
+
+
+def _finish(best, arg, order):
     matched = arg >= 0
     # Back to the caller's target indices; ties were already resolved in index order.
-    index = jnp.where(matched, jnp.take_along_axis(order, jnp.maximum(arg, 0), axis=-1), -1)
-    return jnp.where(matched, best, jnp.inf), index.astype(jnp.int32)
+    flat = arg.reshape(arg.shape[0], -1)
+    index = jnp.take_along_axis(order, jnp.maximum(flat, 0), axis=-1).reshape(arg.shape)
+    return jnp.where(matched, best, jnp.inf), jnp.where(matched, index, -1).astype(jnp.int32)
+
+
+def nearest_stream(
+    queries: jnp.ndarray,
+    targets: jnp.ndarray,
+    target_mask: jnp.ndarray,
+    radius: float,
+    block: int = 32,
+) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """Exact radius-limited nearest neighbour by streaming over targets.
+
+    queries: [B, Q, 2] metres; targets: [B, P, 2] metres; target_mask: [B, P] bool.
+    Returns (d2 [B, Q] squared metres, +inf where unmatched; index [B, Q] int32, -1 unmatched).
+    """
+    tx, ty, order, n_blocks = _prepare_targets(targets, target_mask, block)
+    thr = _threshold(radius)
+    best, arg = _stream(queries[..., 0], queries[..., 1], tx, ty, n_blocks, thr, block)
+    return _finish(best, arg, order)
+
+
+def nearest_stream_prefix(
+    queries: jnp.ndarray,
+    n_groups: jnp.ndarray,
+    targets: jnp.ndarray,
+    target_mask: jnp.ndarray,
+    radius: float,
+    block: int = 32,
+    chunk: int = 16,
+) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """`nearest_stream` for grouped queries [B, G, M, 2] of which only groups < n_groups matter.
+
+    Groups are processed `chunk` at a time and the loop stops after n_groups (a traced
+    scalar), so padding groups cost nothing; groups >= n_groups are returned unmatched, the
+    others exactly as `nearest_stream` would. ICP puts anchor point indices on G (valid points
+    first) and candidates x seeds on M. Returns (d2, index), both [B, G, M].
+    """
+    b, g, m, _ = queries.shape
+    nch = -(-g // chunk)
+    q = jnp.pad(queries, ((0, 0), (0, nch * chunk - g), (0, 0), (0, 0)))
+    qx = q[..., 0].reshape(b, nch, chunk * m)
+    qy = q[..., 1].reshape(b, nch, chunk * m)
+    tx, ty, order, n_blocks = _prepare_targets(targets, target_mask, block)
+    thr = _threshold(radius)
+
+    def outer(ci, carry):
+        best_all, arg_all = carry
+        best, arg = _stream(qx[:, ci], qy[:, ci], tx, ty, n_blocks, thr, block)
+        return best_all.at[:, ci].set(best), arg_all.at[:, ci].set(arg)
+
+    init = (jnp.full(qx.shape, thr, jnp.float32), jnp.full(qx.shape, -1, jnp.int32))
+    n_chunks = jnp.minimum(-(-n_groups // chunk), nch)
+    best, arg = jax.lax.fori_loop(0, n_chunks, outer, init)
+    best = best.reshape(b, nch * chunk, m)[:, :g]
+    arg = arg.reshape(b, nch * chunk, m)[:, :g]
+    return _finish(best, arg, order)
 
 
 def _min_arg(a, b):

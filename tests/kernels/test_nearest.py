@@ -55,3 +55,17 @@ def test_methods_bit_identical_and_ties_to_lowest_index():
 def test_unknown_method_raises():
     with pytest.raises(ValueError, match="method"):
         nearest.nearest(np.zeros((1, 1, 2)), np.zeros((1, 1, 2)), np.ones((1, 1), bool), 1.0, "kd")
+
+
+def test_prefix_variant_matches_and_skips_tail_groups():
+    rng = np.random.default_rng(2)
+    q = rng.uniform(-3, 3, (2, 50, 6, 2)).astype(np.float32)  # [B, G, M, 2]
+    t = rng.uniform(-3, 3, (2, 200, 2)).astype(np.float32)
+    m = rng.uniform(size=(2, 200)) < 0.7
+    d_ref, i_ref = nearest.nearest_stream(q.reshape(2, -1, 2), t, m, RADIUS)
+    d_ref, i_ref = np.asarray(d_ref).reshape(2, 50, 6), np.asarray(i_ref).reshape(2, 50, 6)
+    d, i = jax.jit(lambda *a: nearest.nearest_stream_prefix(*a, RADIUS, chunk=8))(q, 37, t, m)
+    np.testing.assert_array_equal(np.asarray(i)[:, :37], i_ref[:, :37])
+    np.testing.assert_array_equal(np.asarray(d)[:, :37], d_ref[:, :37])
+    assert np.all(np.asarray(i)[:, 40:] == -1)  # whole chunks past the prefix are skipped
+    assert np.any(i_ref[:, 40:] >= 0)  # ... though they do have neighbours
