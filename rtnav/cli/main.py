@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from rtnav.cli import scene_cmd
+from rtnav.cli import eval_cmd, scene_cmd
 
 app = typer.Typer(
     name="rtnav",
@@ -14,6 +14,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 app.add_typer(scene_cmd.app, name="scene")
+app.command("eval")(eval_cmd.eval_command)
 
 
 @app.callback()

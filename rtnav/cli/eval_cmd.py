@@ -1,0 +1,90 @@
+"""`rtnav eval`: batched round-trip evaluation of several configurations side by side."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from rtnav.cli.errors import user_errors
+
+
+def make_policy(name: str):
+    from rtnav.policies.oracle_expert import OracleExpert
+    from rtnav.policies.surrogate import SurrogatePolicy
+
+    return {"surrogate": SurrogatePolicy, "oracle_expert": OracleExpert}[name]()
+
+
+@user_errors
+def eval_command(
+    configs: str = typer.Option(
+        None,
+        "--configs",
+        help="comma-separated configurations (default: the paper's six; also: no_gate)",
+    ),
+    episodes: int = typer.Option(None, help="number of Outbound episodes [default: 16]"),
+    family: str = typer.Option(None, help="scene family [default: office]"),
+    seed: int = typer.Option(None, help="episode and run seed [default: 0]"),
+    policy: str = typer.Option(
+        None, help="surrogate (behavioural surrogate VLA, the default) or oracle_expert"
+    ),
+    batch_episodes: int = typer.Option(
+        None, help="episodes per batch; each finished batch is saved [default: 16]"
+    ),
+    config: Path = typer.Option(None, help="TOML file of settings (see rtnav.settings)"),
+    out: Path = typer.Option(Path("runs/eval"), help="run directory"),
+    resume: bool = typer.Option(False, help="continue the run in --out, skipping saved batches"),
+) -> None:
+    """Run Outbound once per episode, then every configuration's Return from the same
+    Outbound end state; print the paper's Table I and write episode and decision tables."""
+
+    from tqdm import tqdm
+
+    from rtnav import settings as settings_mod
+    from rtnav.configurations import resolve
+    from rtnav.envs.bodies.kinematic import KinematicBody
+    from rtnav.episode_pool import episode_pool
+    from rtnav.report import format_table, table_one
+    from rtnav.results import RunDir, write_json
+    from rtnav.runner import Engine, run
+
+    overrides = {"family": family, "episodes": episodes, "seed": seed, "policy": policy}
+    if configs is not None:
+        overrides["configurations"] = tuple(c.strip() for c in configs.split(",") if c.strip())
+    s = settings_mod.load(config, overrides)
+    if batch_episodes is not None:
+        from dataclasses import replace
+
+        s = replace(s, runner=replace(s.runner, batch_episodes=batch_episodes))
+    chosen = resolve(list(s.configurations))
+    run_dir = RunDir(out, s.to_dict(), resume)
+    pool, scenes = episode_pool(s.family, s.episodes, s.seed)
+    engine = Engine(
+        body=KinematicBody(s.kinematic),
+        policy=make_policy(s.policy),
+        lidar=s.lidar,
+        protocol=s.protocol,
+        memory=s.memory,
+        tracker=s.tracker,
+        runner=s.runner,
+    )
+    typer.echo(
+        f"{len(pool)} episodes x {len(chosen)} configurations, policy {s.policy}"
+        f"{' (behavioural surrogate, not a VLM)' if s.policy == 'surrogate' else ''}, "
+        f"results in {out}",
+        err=True,
+    )
+    run(
+        engine,
+        pool,
+        scenes,
+        chosen,
+        run_dir,
+        progress_factory=lambda total: tqdm(total=total, unit="chunk", desc="eval"),
+    )
+    rows = table_one(run_dir.episode_table(), [c.name for c in chosen])
+    table = format_table(rows)
+    (out / "table1.md").write_text(table + "\n")
+    write_json(out / "summary.json", {"table1": rows})
+    typer.echo(table)

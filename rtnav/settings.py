@@ -1,0 +1,97 @@
+"""The one place a run's settings come together: paper defaults from each module's frozen
+config, overridden from a TOML file and the command line, written beside the results.
+
+TOML layout: top-level keys of EvalSettings (family, episodes, seed, configurations, policy)
+and one table per component, e.g.
+
+    episodes = 64
+    [protocol]
+    return_budget_s = 120.0
+    [lidar]
+    range_noise = 0.02
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rtnav.configurations import PAPER_TABLE
+from rtnav.envs.bodies.kinematic import KinematicConfig
+from rtnav.envs.lidar import LidarConfig
+from rtnav.protocol import ProtocolConfig
+from rtnav.route_memory import MemoryConfig
+from rtnav.runner import RunnerConfig
+from rtnav.tracker_config import TrackerConfig
+
+POLICIES = ("surrogate", "oracle_expert")
+
+
+@dataclass(frozen=True)
+class EvalSettings:
+    """Everything a `rtnav eval` run depends on."""
+
+    family: str = "office"
+    episodes: int = 16
+    seed: int = 0
+    configurations: tuple[str, ...] = PAPER_TABLE
+    policy: str = "surrogate"
+    runner: RunnerConfig = field(default_factory=RunnerConfig)
+    protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
+    lidar: LidarConfig = field(default_factory=LidarConfig)
+    # Scans are voxelised once per chunk by the rollout, so the memory takes them as they are.
+    memory: MemoryConfig = field(default_factory=lambda: MemoryConfig(voxelise=False))
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    kinematic: KinematicConfig = field(default_factory=KinematicConfig)
+
+    def __post_init__(self) -> None:
+        if self.policy not in POLICIES:
+            raise ValueError(f"unknown policy {self.policy!r}; choose from {', '.join(POLICIES)}")
+        if self.episodes < 1:
+            raise ValueError(f"episodes must be >= 1, got {self.episodes}")
+
+    def to_dict(self) -> dict:
+        return _plain(dataclasses.asdict(self))
+
+
+def _plain(x):
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_plain(v) for v in x]
+    return x
+
+
+def _replace(obj, values: dict, where: str):
+    """A copy of dataclass obj with values (nested tables recurse); unknown keys raise."""
+    names = {f.name: f for f in dataclasses.fields(obj)}
+    changes = {}
+    for key, value in values.items():
+        if key not in names:
+            raise ValueError(f"unknown setting {where}{key!r}; known: {', '.join(names)}")
+        current = getattr(obj, key)
+        if dataclasses.is_dataclass(current):
+            if not isinstance(value, dict):
+                raise ValueError(f"setting {where}{key} must be a table")
+            changes[key] = _replace(current, value, f"{where}{key}.")
+        elif isinstance(current, tuple):
+            changes[key] = tuple(value)
+        else:
+            changes[key] = type(current)(value) if current is not None else value
+    return dataclasses.replace(obj, **changes)
+
+
+def load(path: Path | None = None, overrides: dict | None = None) -> EvalSettings:
+    """Defaults <- TOML file at path <- overrides (top-level keys)."""
+    settings = EvalSettings()
+    if path is not None:
+        try:
+            data = tomllib.loads(Path(path).read_text())
+        except tomllib.TOMLDecodeError as err:
+            raise ValueError(f"{path}: not valid TOML ({err})") from None
+        settings = _replace(settings, data, "")
+    if overrides:
+        settings = _replace(settings, {k: v for k, v in overrides.items() if v is not None}, "")
+    return settings
