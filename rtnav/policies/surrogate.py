@@ -6,12 +6,17 @@ state that accumulates like odometry (a heading random walk per metre travelled 
 turned, and the position error that heading error integrates into), and it steers a pure-pursuit
 rule from that believed pose. On top run structured error processes that reproduce NaVILA's
 documented closed-loop failures (see `surrogate_errors`): oscillation between opposing turns,
-sustained directional deviation, stagnation, premature STOP (a small hazard, plus every STOP
-its drifted belief places wrongly) and missed STOP (walking on past the believed goal). Hazards
-and drift grow with the leg's horizon, are larger on Return legs, and differ per route by a
-fixed factor (some instructions are harder; the outbound and reverse routes draw independent
-factors, as their views differ). When a route hint is shown it acts on it with probability
-`hint_compliance`, and acting on it also removes part of its belief drift.
+stagnation (small turns in place), sustained directional deviation (a heading bias on the belief
+for a stretch, which leaves a position error behind), premature STOP (a small hazard, plus every
+STOP its drifted belief places wrongly) and missed STOP (walking on past the believed goal).
+Hazards and drift grow with the leg's horizon, are larger on Return legs, and differ per route
+by a fixed factor (some instructions are harder; a route and its reverse draw independent
+factors, as their views differ).
+
+When a route hint is shown it acts on it with probability `hint_compliance` (the hint's
+direction and size replace its own route action), which also removes part of its belief drift
+and ends a deviation stretch. Oscillation, stagnation and STOPs take precedence over the hint:
+information alone does not make the behaviour consistent.
 
 All randomness comes from the `key` argument, folded per row (`row_id`) and per decision
 (`leg_step`), so a row's draws do not depend on the rest of the batch.
@@ -68,7 +73,10 @@ class SurrogateConfig:
     min_overshoot: int = 6  # least decisions walked past the believed goal on a missed STOP
     mean_overshoot: float = 12.0  # mean decisions walked past the believed goal on a missed STOP
     oscillation_chunks: int = 2  # chunks of each oscillation turn (30 degree)
-    hint_correction: float = 0.5  # fraction of the belief drift removed by acting on a hint
+    # Fraction of the belief drift removed per hint acted on. Hand-chosen: a hint is one weak
+    # cue; at 0.5 hints removed nearly every drift failure, at 0 acting on them changed nothing
+    # (the surrogate steered back to its belief on the next decision).
+    hint_correction: float = 0.05
     route_seed: int = 20250  # seeds the per-route difficulty factor (a property of the route)
 
     def __post_init__(self) -> None:
