@@ -504,6 +504,17 @@ def test_fit_recovers_a_known_optimum_deterministically():
     assert params2 == params and report2 == report
 
 
+def test_fit_with_a_tiny_budget_starts_from_the_initial_params():
+    base = SurrogateParams()
+    calls = []
+    params, report = fit(
+        lambda p: calls.append(p) or synthetic_rates(p, base), base, {"one_way": 0.4}, budget=3
+    )
+    # 2 knobs need 4 grid points: too many, so the search starts at the initial point.
+    assert calls[0] == base and len(calls) <= 3
+    assert report["best"]["loss"] <= report["evaluations"][0]["loss"]
+
+
 def test_fit_rejects_bad_input():
     base = SurrogateParams()
 
