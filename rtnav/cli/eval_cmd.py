@@ -58,8 +58,8 @@ def eval_command(
 
         s = replace(s, runner=replace(s.runner, batch_episodes=batch_episodes))
     chosen = resolve(list(s.configurations))
+    pool, scenes = episode_pool(s.family, s.episodes, s.seed)  # validates before writing
     run_dir = RunDir(out, s.to_dict(), resume)
-    pool, scenes = episode_pool(s.family, s.episodes, s.seed)
     engine = Engine(
         body=KinematicBody(s.kinematic),
         policy=make_policy(s.policy),
