@@ -172,6 +172,7 @@ def bench_register(pool, device, batch, seeds, cfg, min_time, rng) -> dict:
     return {
         "nn_method": cfg.nn_method,
         "nn_block": cfg.nn_block,
+        "nn_chunk": cfg.nn_chunk,
         "seeds": seeds,
         "batch": batch,
         "seconds_per_call": t,
@@ -326,7 +327,24 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--nn-method", choices=("stream", "dense", "both"), default="stream")
     ap.add_argument("--nn-block", type=int, default=ICPConfig.nn_block)
-    ap.add_argument("--max-queries-per-chunk", type=int, default=ICPConfig.max_queries_per_chunk)
+    ap.add_argument(
+        "--nn-chunk",
+        type=int,
+        default=None,
+        help=f"default {ICPConfig.nn_chunk} on cpu, 128 on gpu (wider kernels)",
+    )
+    ap.add_argument(
+        "--dense-batch",
+        type=parse_ints,
+        default=parse_ints("1,4"),
+        help="batch sizes of the dense (naive) rows with --nn-method both",
+    )
+    ap.add_argument(
+        "--max-queries-per-chunk",
+        type=int,
+        default=None,
+        help=f"default {ICPConfig.max_queries_per_chunk} on cpu, 2^25 on gpu",
+    )
     ap.add_argument("--unique", type=int, default=32, help="distinct scenes tiled to each batch")
     ap.add_argument("--open3d", type=int, default=8, help="registrations for Open3D (0: skip)")
     ap.add_argument("--no-alternatives", action="store_true", help="skip the NN formulations")
@@ -341,6 +359,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"no {args.device} device available to jax: {err}", file=sys.stderr)
         return 2
     out_path = args.out or f"benchmarks/results/icp_{args.device}.json"
+    gpu = args.device == "gpu"
+    if args.nn_chunk is None:
+        args.nn_chunk = 128 if gpu else ICPConfig.nn_chunk
+    if args.max_queries_per_chunk is None:
+        args.max_queries_per_chunk = (1 << 25) if gpu else ICPConfig.max_queries_per_chunk
     load0 = os.getloadavg()
     with jax.default_device(device):
         pool = make_pool(args.unique, args.seed)
@@ -349,10 +372,11 @@ def main(argv: list[str] | None = None) -> int:
     rng = np.random.default_rng(args.seed)
     rows = []
     for method in methods:
-        cfg = ICPConfig(nn_method=method, nn_block=args.nn_block,
+        cfg = ICPConfig(nn_method=method, nn_block=args.nn_block, nn_chunk=args.nn_chunk,
                         max_queries_per_chunk=args.max_queries_per_chunk)  # fmt: skip
+        batches = args.dense_batch if (method == "dense" and len(methods) > 1) else args.batch
         for seeds in args.seeds:
-            for batch in args.batch:
+            for batch in batches:
                 row = bench_register(pool, device, batch, seeds, cfg, args.min_time, rng)
                 flops = seeds * (cfg.max_iterations + 1) * P * P * FLOPS_PER_PAIR
                 floor = peak["peak_gflops"] * 1e9 / flops
@@ -380,7 +404,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_alternatives:
         result["nn_alternatives"] = nn_alternatives(device, args.min_time)
     if args.open3d > 0:
-        cfg = ICPConfig(nn_block=args.nn_block, max_queries_per_chunk=args.max_queries_per_chunk)
+        cfg = ICPConfig(nn_block=args.nn_block, nn_chunk=args.nn_chunk,
+                        max_queries_per_chunk=args.max_queries_per_chunk)  # fmt: skip
         best = {r["batch"]: r["registrations_per_s"] for r in rows
                 if r["seeds"] == 24 and r["nn_method"] == methods[0]}  # fmt: skip
         result["open3d"] = open3d_side_by_side(pool, device, args.open3d, cfg, best)

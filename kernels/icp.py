@@ -143,7 +143,7 @@ def _correspond(pose, src, n_src_max, tgt, tmask, cfg: ICPConfig):
     if cfg.nn_method == "stream":
         grouped = jnp.moveaxis(q, 3, 1).reshape(b, p, c * s, 2)
         d2, idx = nearest_stream_prefix(
-            grouped, n_src_max, tgt, tmask, cfg.max_correspondence, cfg.nn_block
+            grouped, n_src_max, tgt, tmask, cfg.max_correspondence, cfg.nn_block, cfg.nn_chunk
         )
         d2 = jnp.moveaxis(d2.reshape(b, p, c, s), 1, 3)
         idx = jnp.moveaxis(idx.reshape(b, p, c, s), 1, 3)

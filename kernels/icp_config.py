@@ -37,6 +37,8 @@ class ICPConfig:
     """Exact nearest-neighbour formulation, see `nearest.py` ("stream" or "dense")."""
     nn_block: int = 32
     """Targets per unrolled step of the "stream" search (speed only, results identical)."""
+    nn_chunk: int = 16
+    """Anchor points per step of the "stream" search over the valid prefix (speed only)."""
     max_queries_per_chunk: int = 1 << 21
     """Bound on B*C*S*P query points processed at once; larger batches run in row chunks."""
 
@@ -53,6 +55,8 @@ class ICPConfig:
             raise ValueError(f"nn_method must be 'stream' or 'dense', got {self.nn_method!r}")
         if self.nn_block < 1:
             raise ValueError(f"nn_block must be >= 1, got {self.nn_block}")
+        if self.nn_chunk < 1:
+            raise ValueError(f"nn_chunk must be >= 1, got {self.nn_chunk}")
         if self.max_queries_per_chunk < 1:
             n = self.max_queries_per_chunk
             raise ValueError(f"max_queries_per_chunk must be >= 1, got {n}")

@@ -12,6 +12,11 @@ Two formulations of the same brute force:
   count rather than the padded capacity. Measured 4-6 G pairs/s on 2 CPU cores, against
   0.07-0.2 G pairs/s for the [Q, P] broadcast formulations. `nearest_stream_prefix` also
   skips queries past a valid prefix (the masked anchor points of ICP).
+
+Tried and dropped: sorting queries and targets by x so that each chunk of queries visits only
+the target blocks it can reach (exact, and it visits ~2 of 9 blocks on room scans) measured
+2.5x slower on 2 CPU cores, because XLA's CPU sort of 12k queries alone costs more than a
+whole streaming pass.
 - ``"dense"`` materialises [Q, P] distance tiles and reduces them (variadic min/argmin);
   ~0.8 G pairs/s on the same cores; kept as the reference formulation and for accelerators.
 """
