@@ -27,7 +27,10 @@ class KinematicConfig:
     base_height: float = 0.28  # m, base frame above the floor (Go2 trunk height)
     mass: float = 15.0  # kg
     lag: float = 0.10  # s, first-order velocity tracking time constant
-    dt: float = 0.02  # s, physics step (50 Hz control, as the paper's low level)
+    dt: float = 0.05  # s, physics step. The paper's 50 Hz is the Go2 policy's rate; this
+    # velocity-servo stand-in tracks the same first-order response at 20 Hz: a 25 cm chunk
+    # from rest travels 0.2009 m against 0.2005 m at 50 Hz and 0.2003 m exactly, for 2.2x
+    # less physics per chunk.
     chunk: float = 0.5  # s, one command chunk
     gain_noise: float = 0.03  # relative std of executed / commanded speed, per chunk
     lin_noise: float = 0.01  # m/s std of an additive planar velocity offset, per chunk
