@@ -1,0 +1,210 @@
+"""The route estimate the Return interfaces consume, and its oracle from simulator pose.
+
+Body frame: x forward, y left; bearings in radians, + = left (CCW). The target anchor is the
+one the row heads for (current - 1 in recording index; anchor 0, the start s0, last).
+
+Consumers: route_hint.hint_fields(anchor_index, distance, bearing, remaining, dx, dy, ...,
+guard_ok=guard.hint); action_arbiter.arbitrate(..., bearing, distance, ...,
+guard_ok=guard.override); terminal_verifier.verify(..., confidence, home_distance,
+home_bearing, anchor_distance=distance, anchor_from_start, guard_ok=guard.force_stop);
+route_follower.follow(..., pose); stuck_recovery.recover(..., home_distance,
+next_bearing=bearing).
+
+Oracle mode (`oracle_estimate`): the same record from the simulator's pose and the anchors'
+recorded true poses; confidence 1, relocalised, every guard operation authorised. Its target
+advances by true progress: the robot is projected onto the reversed anchor polyline, searching
+only `oracle_window` segments ahead of the current state (progress never goes back, and a
+route passing near itself cannot skip ahead); the target is the end of the nearest segment,
+and it moves on once the robot is within `reach` of it or has passed it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from rtnav import reliability, route_memory
+from rtnav.kernels import pose2d
+from rtnav.route_memory import RouteMemory
+from rtnav.tracker_config import DEFAULT_TRACKER, TrackerConfig
+from rtnav.tracker_features import decision_names
+from rtnav.tracker_state import TrackerState
+
+
+class TrackOutcome(IntEnum):
+    """What a decision did to the route state. Proposed for rtnav.reason_codes (6xx)."""
+
+    INACTIVE = 600  # row not tracked (no memory, not in Return)
+    LOCALISED = 601  # consistent registration: belief corrected, route state kept
+    PROMOTED = 602  # next anchor promoted to current
+    PROMOTION_GUARD_BLOCKED = 603  # promotion votes passed, reliability guard refused
+    JUMPED = 604  # confirmed relocalisation to another anchor of the recovery window
+    JUMP_GUARD_BLOCKED = 605  # confirmed relocalisation, reliability guard refused
+    PENDING = 606  # localisation disagrees with the belief: kept, awaiting confirmation
+    CLOSURE_FAILED = 607  # current and next disagree and neither dominates
+    REJECTED = 608  # no candidate passed the rejection rules: odometry only
+    ORACLE = 609  # oracle estimate from simulator pose
+
+
+@struct.dataclass
+class RouteEstimate:
+    """One decision's route estimate per row; all fields [B] unless noted."""
+
+    anchor_index: jax.Array  # int32 target anchor
+    current: jax.Array  # int32 anchor reached
+    bearing: jax.Array  # rad, body frame, + left: target anchor
+    distance: jax.Array  # m to the target anchor
+    dx: jax.Array  # m, target anchor in the body frame (forward)
+    dy: jax.Array  # m (left)
+    remaining: jax.Array  # m: distance + the target's cumulative distance from the start
+    home_distance: jax.Array  # m to anchor 0 (s0) through the anchor chain
+    home_bearing: jax.Array  # rad, body frame
+    anchor_from_start: jax.Array  # m: the target anchor's own distance from anchor 0
+    pose: jax.Array  # [B, 3] believed robot pose in the memory's odometry frame
+    confidence: jax.Array  # relocalisation confidence in [0, 1]
+    relocalised: jax.Array  # bool: this decision's registration localised the row
+    multimodal: jax.Array  # bool: a registered candidate was high-confidence multimodal
+    ambiguous: jax.Array  # bool: the registration used was multimodal
+    recovering: jax.Array  # bool: the row is in recovery (after a failure streak)
+    promoted: jax.Array  # bool: the route state advanced this decision
+    outcome: jax.Array  # int32 TrackOutcome
+    registrations: jax.Array  # int32 candidate x seed registrations run for the row
+    reliability: jax.Array  # [B, 3] (r_pose, r_bearing, r_distance)
+    guard: reliability.GuardDecision
+    features: jax.Array  # [B, F]
+    feature_names: tuple[str, ...] = struct.field(pytree_node=False, default=())
+
+
+def geometry(memory: RouteMemory, robot: jax.Array, target: jax.Array) -> dict[str, jax.Array]:
+    """Estimated quantities for a robot pose [B, 3] in the memory frame and target [B]."""
+    t_pose = route_memory.take(memory.pose, target)
+    rel = pose2d.compose(pose2d.invert(robot), t_pose)
+    home = pose2d.compose(pose2d.invert(robot), memory.pose[:, 0])
+    start_xy = memory.pose[:, 0, :2]
+    return _quantities(memory, rel, home, jnp.linalg.norm(t_pose[:, :2] - start_xy, axis=-1), target)
+
+
+def _quantities(memory, rel, home, from_start, target) -> dict[str, jax.Array]:
+    dist = jnp.hypot(rel[:, 0], rel[:, 1])
+    return dict(
+        anchor_index=target.astype(jnp.int32),
+        bearing=jnp.arctan2(rel[:, 1], rel[:, 0]),
+        distance=dist,
+        dx=rel[:, 0],
+        dy=rel[:, 1],
+        remaining=dist + route_memory.take(memory.cumdist, target),
+        home_distance=jnp.hypot(home[:, 0], home[:, 1]),
+        home_bearing=jnp.arctan2(home[:, 1], home[:, 0]),
+        anchor_from_start=from_start,
+    )
+
+
+@dataclass(frozen=True)
+class OracleConfig:
+    """Target progress of the oracle estimate."""
+
+    reach: float = 0.35
+    """m: the target counts as reached this close (the arbiter stops arbitrating here too)."""
+    oracle_window: int = 3
+    """Segments ahead of the current state searched for the projection."""
+
+
+DEFAULT_ORACLE = OracleConfig()
+
+
+def _segment(p, a, b):
+    """Projection of points p [B, 2] on segments a -> b [B, W, 2]: (distance, t in [0, 1])."""
+    ab = b - a
+    ap = p[:, None] - a
+    den = jnp.sum(ab * ab, -1)
+    t = jnp.clip(jnp.sum(ap * ab, -1) / jnp.where(den > 0, den, 1.0), 0.0, 1.0)
+    t = jnp.where(den > 0, t, 1.0)
+    closest = a + t[..., None] * ab
+    return jnp.linalg.norm(p[:, None] - closest, axis=-1), t
+
+
+def oracle_target(
+    memory: RouteMemory, true_pose: jax.Array, current: jax.Array, config: OracleConfig
+) -> jax.Array:
+    """[B] int32 target anchor by true progress (see the module docstring)."""
+    w = config.oracle_window
+    tgt = current[:, None] - 1 - jnp.arange(w)[None, :]  # candidate targets, in route order
+    ok = tgt >= 0
+    t_safe = jnp.maximum(tgt, 0)
+    xy = memory.true_pose[..., :2]
+    a = jnp.take_along_axis(xy, (t_safe + 1)[..., None], axis=1)
+    b = jnp.take_along_axis(xy, t_safe[..., None], axis=1)
+    p = true_pose[:, :2]
+    d, t = _segment(p, a, b)
+    pick = jnp.argmin(jnp.where(ok, d, jnp.inf), axis=-1)
+    target = jnp.take_along_axis(t_safe, pick[:, None], axis=1)[:, 0]
+    t_pick = jnp.take_along_axis(t, pick[:, None], axis=1)[:, 0]
+    end = jnp.take_along_axis(xy, target[:, None, None], axis=1)[:, 0]
+    reached = (jnp.linalg.norm(p - end, axis=-1) <= config.reach) | (t_pick >= 1.0)
+    target = jnp.where(reached & (target > 0), target - 1, target)
+    return jnp.where(jnp.any(ok, axis=-1), target, 0).astype(jnp.int32)
+
+
+def oracle_estimate(
+    memory: RouteMemory,
+    true_pose: jax.Array,
+    state: TrackerState,
+    config: TrackerConfig = DEFAULT_TRACKER,
+    oracle: OracleConfig = DEFAULT_ORACLE,
+) -> tuple[TrackerState, RouteEstimate]:
+    """Route estimate from the simulator's world pose true_pose [B, 3] (Oracle configurations).
+
+    Returns the state with `current` advanced by true progress, and the estimate.
+    """
+    true_pose = jnp.asarray(true_pose, jnp.float32)
+    b = true_pose.shape[0]
+    if true_pose.shape != (b, 3) or memory.count.shape[0] != b:
+        raise ValueError(f"true_pose must be [B={memory.count.shape[0]}, 3], got {true_pose.shape}")
+    target = oracle_target(memory, true_pose, state.current, oracle)
+    target = jnp.where(state.active, target, jnp.maximum(state.current - 1, 0))
+    current = jnp.where(state.active & (memory.count > 1), target + 1, state.current)
+    t_true = route_memory.take(memory.true_pose, target)
+    s0 = memory.true_pose[:, 0]
+    rel = pose2d.compose(pose2d.invert(true_pose), t_true)
+    home = pose2d.compose(pose2d.invert(true_pose), s0)
+    q = _quantities(memory, rel, home, jnp.linalg.norm(t_true[:, :2] - s0[:, :2], axis=-1), target)
+    names = decision_names(config)
+    ones = jnp.ones((b,), bool)
+    est = RouteEstimate(
+        current=current.astype(jnp.int32),
+        pose=pose2d.compose(pose2d.invert(s0), true_pose),
+        confidence=jnp.ones((b,), jnp.float32),
+        relocalised=ones,
+        multimodal=~ones,
+        ambiguous=~ones,
+        recovering=~ones,
+        promoted=current != state.current,
+        outcome=jnp.where(state.active, TrackOutcome.ORACLE, TrackOutcome.INACTIVE).astype(
+            jnp.int32
+        ),
+        registrations=jnp.zeros((b,), jnp.int32),
+        reliability=jnp.ones((b, 3), jnp.float32),
+        guard=reliability.all_trusted(b),
+        features=jnp.zeros((b, len(names)), jnp.float32),
+        feature_names=names,
+        **q,
+    )
+    new = state.replace(
+        current=current.astype(jnp.int32),
+        confidence=jnp.where(state.active, 1.0, state.confidence),
+        decisions=state.decisions + state.active.astype(jnp.int32),
+    )
+    return new, est
+
+
+def true_geometry(memory: RouteMemory, true_pose: jax.Array, target: jax.Array) -> dict:
+    """Simulator truth for any target [B] (labels and post-hoc checks): the `geometry` fields."""
+    t_true = route_memory.take(memory.true_pose, target)
+    s0 = memory.true_pose[:, 0]
+    rel = pose2d.compose(pose2d.invert(true_pose), t_true)
+    home = pose2d.compose(pose2d.invert(true_pose), s0)
+    return _quantities(memory, rel, home, jnp.linalg.norm(t_true[:, :2] - s0[:, :2], axis=-1), target)

@@ -1,0 +1,165 @@
+"""Candidate anchors of a decision: which ones, their seeds, registration and rejection.
+
+A candidate is an anchor registered onto the current scan; its prior is the anchor's pose
+seen from the believed robot pose (both in the odometry frame of the memory):
+prior = inv(robot) o anchor_pose. Per candidate the tracker uses one basin: the best one, or,
+when the registration is high-confidence multimodal, the near-tie basin (score >= the
+multimodal ratio x best) closest to the prior, so a repeated structure cannot pull the state
+to the strongest single-frame match.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from rtnav import route_memory
+from rtnav.kernels import icp, pose2d
+from rtnav.route_memory import RouteMemory
+from rtnav.tracker_config import TrackerConfig
+from rtnav.tracker_features import candidate_block
+
+
+@struct.dataclass
+class Candidates:
+    """Registered candidates, all [B, C, ...]; index -1 marks an empty slot."""
+
+    index: jax.Array  # int32 anchor index
+    valid: jax.Array  # bool: a recorded anchor, not a duplicate, was registered
+    pose: jax.Array  # [.., 3] chosen basin: anchor frame in the scan frame
+    prior: jax.Array  # [.., 3]
+    inliers: jax.Array  # int32, chosen basin
+    overlap: jax.Array
+    median: jax.Array  # m
+    confidence: jax.Array  # min(1, overlap x max(0, 1 - median / radius) x gain)
+    quality: jax.Array  # confidence x sqrt(inliers); 0 when not accepted
+    accepted: jax.Array  # bool: passed the rejection rules
+    multimodal: jax.Array  # bool
+    ratio: jax.Array  # second / best basin score
+    features: jax.Array  # [.., F_c]
+
+
+def tracking_index(current: jax.Array) -> jax.Array:
+    """[B, 2]: current and next (current - 1; -1 when current is anchor 0)."""
+    return jnp.stack([current, jnp.where(current > 0, current - 1, -1)], axis=-1)
+
+
+def recovery_index(current: jax.Array, config: TrackerConfig) -> jax.Array:
+    """[B, C_r]: current + behind ... current - ahead, in reverse-route order."""
+    offsets = jnp.arange(config.recovery_behind, -config.recovery_ahead - 1, -1)
+    return current[:, None] + offsets[None, :]
+
+
+def priors(memory: RouteMemory, index: jax.Array, robot: jax.Array) -> jax.Array:
+    """[B, C, 3] anchor poses seen from robot [B, 3] (odometry frame)."""
+    apose = jnp.take_along_axis(memory.pose, jnp.clip(index, 0, None)[..., None], axis=1)
+    return pose2d.compose(pose2d.invert(robot)[:, None], apose)
+
+
+def _choose_basin(reg: icp.Registration, prior: jax.Array, config: TrackerConfig) -> jax.Array:
+    """[B, C] index of the basin used (0 = best)."""
+    tie = reg.basin_valid & (
+        reg.basin_score >= config.icp.multimodal_ratio * reg.basin_score[..., :1]
+    )
+    d = reg.basin_pose - prior[..., None, :]
+    cost = jnp.hypot(d[..., 0], d[..., 1]) / config.basin_scale_translation + jnp.abs(
+        pose2d.wrap_angle(d[..., 2])
+    ) / jnp.deg2rad(config.basin_scale_rotation_deg)
+    near = jnp.argmin(jnp.where(tie, cost, jnp.inf), axis=-1)
+    return jnp.where(reg.multimodal, near, 0).astype(jnp.int32)
+
+
+def register(
+    scan: jax.Array,
+    scan_mask: jax.Array,
+    memory: RouteMemory,
+    index: jax.Array,
+    robot: jax.Array,
+    seeds: jax.Array,
+    min_confidence: float,
+    config: TrackerConfig,
+) -> Candidates:
+    """Registers anchors index [B, C] onto scan [B, P, 2] (+ mask) from seeds [B, C, S, 3].
+
+    robot: [B, 3] believed robot pose in the odometry frame (gives each candidate's prior).
+    """
+    pts, msk, _ = route_memory.gather(memory, index)
+    dup = jnp.concatenate(
+        [jnp.zeros_like(index[:, :1], bool), index[:, 1:] == index[:, :-1]], axis=1
+    )
+    valid = (index >= 0) & (index < memory.count[:, None]) & ~dup
+    msk = msk & valid[..., None]
+    prior = priors(memory, index, robot)
+    reg = icp.register(scan, scan_mask, pts, msk, seeds, config.icp)
+    k = _choose_basin(reg, prior, config)
+
+    def basin(x):
+        return jnp.take_along_axis(x, k[..., None], axis=-1)[..., 0]
+
+    pose = jnp.take_along_axis(reg.basin_pose, k[..., None, None], axis=-2)[..., 0, :]
+    inliers = basin(reg.basin_inliers)
+    overlap = basin(reg.basin_overlap)
+    median = basin(reg.basin_median_residual)
+    radius = config.icp.max_correspondence
+    confidence = jnp.minimum(
+        1.0, overlap * jnp.maximum(0.0, 1.0 - median / radius) * config.icp.confidence_gain
+    )
+    has_basin = jnp.take_along_axis(reg.basin_valid, k[..., None], axis=-1)[..., 0]
+    accepted = (
+        valid
+        & has_basin
+        & (inliers >= config.min_inliers)
+        & (overlap >= config.min_overlap)
+        & (confidence >= min_confidence)
+    )
+    quality = jnp.where(accepted, confidence * jnp.sqrt(inliers.astype(jnp.float32)), 0.0)
+    feats = candidate_block(reg, pose, prior, confidence, quality, accepted, scan_mask, msk)
+    return Candidates(
+        index=jnp.where(valid, index, -1).astype(jnp.int32),
+        valid=valid,
+        pose=jnp.where(has_basin[..., None], pose, prior),
+        prior=prior,
+        inliers=inliers.astype(jnp.int32),
+        overlap=overlap,
+        median=median,
+        confidence=confidence,
+        quality=quality,
+        accepted=accepted,
+        multimodal=reg.multimodal & valid,
+        ratio=reg.ratio,
+        features=feats,
+    )
+
+
+def tracking_seeds(prior: jax.Array, config: TrackerConfig) -> jax.Array:
+    """[B, C, S_t, 3]: a few yaw offsets around the prior."""
+    return icp.tracking_seeds(prior, config.tracking_yaw_offsets_deg)
+
+
+def recovery_seeds(prior: jax.Array, config: TrackerConfig) -> jax.Array:
+    """[B, C, S_r + 1, 3]: the prior turned about the robot by every evenly spaced yaw seed
+    (offset 0 is the prior itself: the believed position with any heading), plus the anchor
+    at the robot with the prior's yaw (the robot stands at the anchor)."""
+    b, c = prior.shape[:2]
+    grid = icp.broadcast_seeds(icp.yaw_seeds(config.recovery_yaw_seeds), b, c)
+    turned = pose2d.compose(grid, prior[:, :, None])
+    at_anchor = prior.at[..., :2].set(0.0)
+    return jnp.concatenate([turned, at_anchor[:, :, None]], axis=2)
+
+
+def select(c: Candidates, position: jax.Array) -> Candidates:
+    """The candidate at position [B] (clipped) of every row: fields [B, ...]."""
+    pos = jnp.clip(position, 0, c.index.shape[1] - 1)
+
+    def at(x):
+        idx = pos.reshape((-1, 1) + (1,) * (x.ndim - 2))
+        return jnp.take_along_axis(x, idx, axis=1)[:, 0]
+
+    return jax.tree.map(at, c)
+
+
+def empty_like(c: Candidates) -> Candidates:
+    """A candidate set of the same shapes with nothing registered."""
+    out = jax.tree.map(jnp.zeros_like, c)
+    return out.replace(index=jnp.full_like(c.index, -1))

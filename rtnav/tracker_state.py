@@ -1,0 +1,89 @@
+"""Per-row state of the route-state tracker (online and oracle modes share it).
+
+Route state: `current` is the anchor the row has reached (recording index; the Return walks
+from count - 1 down to 0); the target it heads for is current - 1 (anchor 0 once current is
+0). Belief: the robot's pose in the memory's odometry frame is compose(correction, odometry
+pose); registrations update `correction`, odometry moves the belief between decisions.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from rtnav import feature_windows
+from rtnav.feature_windows import FeatureWindows
+from rtnav.reliability import GuardState, init_guard
+from rtnav.route_memory import RouteMemory
+from rtnav.tracker_config import DEFAULT_TRACKER, TrackerConfig
+from rtnav.tracker_features import WINDOW_KEYS
+
+
+@struct.dataclass
+class TrackerState:
+    """All fields have leading axis B."""
+
+    active: jax.Array  # bool: the row is being tracked (Return with a memory)
+    current: jax.Array  # int32 anchor reached
+    correction: jax.Array  # [B, 3] pose of the odometry frame in the memory frame
+    fail_streak: jax.Array  # int32 consecutive decisions without a localisation
+    votes: jax.Array  # [B, V] bool promotion votes, most recent first
+    vote_count: jax.Array  # int32 votes cast since the last change of current
+    approach: jax.Array  # [B, T] m distances to next, most recent first
+    approach_count: jax.Array  # int32
+    pending_anchor: jax.Array  # int32 anchor of an unconfirmed localisation (-1: none)
+    pending_correction: jax.Array  # [B, 3]
+    pending_count: jax.Array  # int32 agreeing frames so far
+    self_similar: jax.Array  # [B, K] bool anchors seen with a multimodal registration
+    recovery_age: jax.Array  # int32 decisions since the row's last recovery registration
+    confidence: jax.Array  # relocalisation confidence of the last decision
+    decisions: jax.Array  # int32 decisions tracked
+    windows: FeatureWindows
+    guard: GuardState
+
+
+def init_tracker(
+    memory: RouteMemory,
+    odom_pose: jax.Array,
+    rows: jax.Array,
+    config: TrackerConfig = DEFAULT_TRACKER,
+) -> TrackerState:
+    """Fresh state at the Return start: current = the last anchor, identity correction.
+
+    odom_pose [B, 3] is unused on purpose: the belief starts from odometry alone (no
+    privileged yaw snap to the route). rows [B] bool: rows that start tracking (those without
+    anchors never do).
+    """
+    del odom_pose
+    b, k = memory.count.shape[0], memory.capacity
+    z = jnp.zeros((b,), jnp.int32)
+    return TrackerState(
+        active=jnp.asarray(rows, bool) & (memory.count > 0),
+        current=jnp.maximum(memory.count - 1, 0).astype(jnp.int32),
+        correction=jnp.zeros((b, 3), jnp.float32),
+        fail_streak=z,
+        votes=jnp.zeros((b, config.vote_memory), bool),
+        vote_count=z,
+        approach=jnp.zeros((b, config.trend_samples), jnp.float32),
+        approach_count=z,
+        pending_anchor=jnp.full((b,), -1, jnp.int32),
+        pending_correction=jnp.zeros((b, 3), jnp.float32),
+        pending_count=z,
+        self_similar=jnp.zeros((b, k), bool),
+        recovery_age=z,
+        confidence=jnp.ones((b,), jnp.float32),
+        decisions=z,
+        windows=feature_windows.init_windows(b, len(WINDOW_KEYS), max(config.windows)),
+        guard=init_guard(b),
+    )
+
+
+def merge(rows: jax.Array, new: TrackerState, old: TrackerState) -> TrackerState:
+    """new on rows [B] bool, old elsewhere."""
+    rows = jnp.asarray(rows, bool)
+
+    def pick(a, b):
+        return jnp.where(rows.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
+
+    return jax.tree.map(pick, new, old)
