@@ -1,0 +1,93 @@
+"""Round-trip episode-configurations per minute of the batched runner (paper defaults:
+512 points, 24 recovery seeds, 16 ICP iterations), kinematic body, embedded surrogate.
+
+    python -m benchmarks.bench_eval --episodes 16 --configs language_only,...,geometry_only
+
+Times one warm-up batch (compile included) and then `--batches` timed batches of the same
+shape, and counts the ICP point pairs the online rows evaluated, to set the measured rate
+against the device's brute-force floor.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from benchmarks.common import environment, write_result
+from rtnav.compile_cache import enable_compilation_cache
+from rtnav.configurations import PAPER_TABLE, resolve
+from rtnav.envs.bodies.kinematic import KinematicBody
+from rtnav.episode_pool import episode_pool
+from rtnav.policies.surrogate import SurrogatePolicy
+from rtnav.runner import Engine, run_batch
+from rtnav.settings import EvalSettings
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--episodes", type=int, default=16, help="episodes per batch")
+    ap.add_argument("--batches", type=int, default=1, help="timed batches after the warm-up")
+    ap.add_argument("--configs", default=",".join(PAPER_TABLE))
+    ap.add_argument("--family", default="office")
+    ap.add_argument("--out", default=None, help="JSON path (default results/eval_<backend>.json)")
+    args = ap.parse_args()
+    enable_compilation_cache()
+    env = environment()
+    s = EvalSettings()
+    configs = resolve(args.configs)
+    engine = Engine(
+        body=KinematicBody(s.kinematic),
+        policy=SurrogatePolicy(),
+        lidar=s.lidar,
+        protocol=s.protocol,
+        memory=s.memory,
+        tracker=s.tracker,
+        runner=replace(s.runner, batch_episodes=args.episodes),
+    )
+    pool, scenes = episode_pool(args.family, args.episodes * (1 + args.batches), 0)
+    per = args.episodes
+    t0 = time.perf_counter()
+    run_batch(engine, pool[:per], scenes, configs, 0)
+    warm = time.perf_counter() - t0
+    timed, regs, decisions, ret_chunks = [], 0, 0, 0
+    for b in range(args.batches):
+        t0 = time.perf_counter()
+        eps, steps = run_batch(engine, pool[per * (b + 1) : per * (b + 2)], scenes, configs, b + 1)
+        timed.append(time.perf_counter() - t0)
+        regs += int(steps["registrations"].sum())
+        decisions += int((steps["leg"] == "return").sum())
+        ret_chunks += int(eps["return_chunks"].max())
+    icp = s.tracker.icp
+    p = s.memory.points
+    # One registration x seed: (iterations + 1) correspondence passes over P x P pairs.
+    pairs = regs * (icp.max_iterations + 1) * p * p
+    seconds = float(np.sum(timed))
+    rate = args.episodes * len(configs) * args.batches / (seconds / 60.0)
+    result = {
+        "benchmark": "eval",
+        "family": args.family,
+        "configurations": [c.name for c in configs],
+        "episodes_per_batch": args.episodes,
+        "timed_batches": args.batches,
+        "warmup_batch_s": warm,
+        "timed_batch_s": timed,
+        "episode_configurations_per_minute": rate,
+        "return_decisions": decisions,
+        "icp_seed_registrations": regs,
+        "icp_seed_registrations_per_return_decision": regs / max(decisions, 1),
+        "icp_point_pairs_upper_bound": pairs,
+        "icp_flops_upper_bound": 5 * pairs,
+        "note": "pairs count P x P per pass (P = capacity); the kernel skips padded points, "
+        "so this is an upper bound on the work done",
+        "environment": env,
+    }
+    out = args.out or f"benchmarks/results/eval_{env['backend']}.json"
+    write_result(out, result)
+    print(f"{rate:.1f} episode-configurations/min (warm-up batch {warm:.0f} s); wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
