@@ -51,7 +51,9 @@ class OdometryConfig:
         if not self.dt > 0:
             raise ValueError(f"OdometryConfig.dt must be > 0, got {self.dt}")
         if self.source not in (COMMANDED, MEASURED):
-            raise ValueError(f"OdometryConfig.source must be 'commanded' or 'measured', got {self.source!r}")
+            raise ValueError(
+                f"OdometryConfig.source must be 'commanded' or 'measured', got {self.source!r}"
+            )
         for name in ("lin_noise", "yaw_noise", "lin_scale_std", "yaw_bias_std"):
             if getattr(self, name) < 0:
                 raise ValueError(f"OdometryConfig.{name} must be >= 0, got {getattr(self, name)}")

@@ -139,9 +139,7 @@ class GuardDecision:
 
 def init_guard(batch: int) -> GuardState:
     """A guard with no vetoes for `batch` rows (start of a Return leg)."""
-    return GuardState(
-        vetoes=jnp.zeros((batch,), jnp.int32), failed_open=jnp.zeros((batch,), bool)
-    )
+    return GuardState(vetoes=jnp.zeros((batch,), jnp.int32), failed_open=jnp.zeros((batch,), bool))
 
 
 def all_trusted(batch: int) -> GuardDecision:

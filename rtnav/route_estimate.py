@@ -85,7 +85,9 @@ def geometry(memory: RouteMemory, robot: jax.Array, target: jax.Array) -> dict[s
     rel = pose2d.compose(pose2d.invert(robot), t_pose)
     home = pose2d.compose(pose2d.invert(robot), memory.pose[:, 0])
     start_xy = memory.pose[:, 0, :2]
-    return _quantities(memory, rel, home, jnp.linalg.norm(t_pose[:, :2] - start_xy, axis=-1), target)
+    return _quantities(
+        memory, rel, home, jnp.linalg.norm(t_pose[:, :2] - start_xy, axis=-1), target
+    )
 
 
 def _quantities(memory, rel, home, from_start, target) -> dict[str, jax.Array]:
@@ -207,4 +209,6 @@ def true_geometry(memory: RouteMemory, true_pose: jax.Array, target: jax.Array) 
     s0 = memory.true_pose[:, 0]
     rel = pose2d.compose(pose2d.invert(true_pose), t_true)
     home = pose2d.compose(pose2d.invert(true_pose), s0)
-    return _quantities(memory, rel, home, jnp.linalg.norm(t_true[:, :2] - s0[:, :2], axis=-1), target)
+    return _quantities(
+        memory, rel, home, jnp.linalg.norm(t_true[:, :2] - s0[:, :2], axis=-1), target
+    )

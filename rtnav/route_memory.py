@@ -52,7 +52,8 @@ class MemoryConfig:
         if not self.spacing > 0:
             raise ValueError(f"MemoryConfig.spacing must be > 0, got {self.spacing}")
         if not 0 <= self.spacing_tolerance < self.spacing:
-            raise ValueError(f"MemoryConfig.spacing_tolerance must be in [0, spacing), got {self.spacing_tolerance}")
+            tol = self.spacing_tolerance
+            raise ValueError(f"MemoryConfig.spacing_tolerance must be in [0, spacing), got {tol}")
         if self.capacity < 2:
             raise ValueError(f"MemoryConfig.capacity must be >= 2, got {self.capacity}")
         if self.points < 1:

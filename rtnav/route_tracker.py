@@ -115,7 +115,9 @@ def track(
     scan_mask = jnp.asarray(scan_mask, bool)
     b = scan_pts.shape[0]
     if scan_pts.ndim != 3 or scan_pts.shape[-1] != 2 or memory.count.shape[0] != b:
-        raise ValueError(f"scan_pts must be [B={memory.count.shape[0]}, P, 2], got {scan_pts.shape}")
+        raise ValueError(
+            f"scan_pts must be [B={memory.count.shape[0]}, P, 2], got {scan_pts.shape}"
+        )
     if scan_mask.shape != scan_pts.shape[:2]:
         raise ValueError(f"scan_mask must be {scan_pts.shape[:2]}, got {scan_mask.shape}")
     active = state.active
@@ -152,7 +154,14 @@ def track(
     ambiguous = used.multimodal & clo.ok
 
     prop = tracker_rules.localise(
-        state, odom_pose, src_pose, measured, h_index, clo.ok & active, config
+        state,
+        odom_pose,
+        src_pose,
+        measured,
+        h_index,
+        clo.ok & active,
+        ~recovering | in_rec,
+        config,
     )
     amb = jnp.where(ambiguous, config.ambiguous_factor, 1.0)
     decay = state.confidence * config.confidence_decay
@@ -238,10 +247,11 @@ def track(
     current = jnp.where(promote, loc.current - 1, loc.current).astype(jnp.int32)
     changed = current != state.current
     conf = jnp.where(loc.accepted, used.confidence * amb, decay)
+    good = loc.accepted & (used.confidence >= config.good_confidence)
     new = state.replace(
         current=current,
         correction=loc.correction,
-        fail_streak=jnp.where(loc.accepted, 0, state.fail_streak + 1).astype(jnp.int32),
+        fail_streak=jnp.where(good, 0, state.fail_streak + 1).astype(jnp.int32),
         votes=jnp.where(changed[:, None] | ~has_next[:, None], False, votes),
         vote_count=jnp.where(changed | ~has_next, 0, vote_count).astype(jnp.int32),
         approach=approach,

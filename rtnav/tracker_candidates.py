@@ -114,7 +114,9 @@ def register(
         & (confidence >= min_confidence)
     )
     quality = jnp.where(accepted, confidence * jnp.sqrt(inliers.astype(jnp.float32)), 0.0)
-    feats = candidate_block(reg, pose, prior, confidence, quality, accepted, scan_mask, msk)
+    feats = candidate_block(
+        reg, pose, prior, inliers, overlap, median, confidence, quality, accepted, scan_mask, msk
+    )
     return Candidates(
         index=jnp.where(valid, index, -1).astype(jnp.int32),
         valid=valid,
@@ -138,14 +140,12 @@ def tracking_seeds(prior: jax.Array, config: TrackerConfig) -> jax.Array:
 
 
 def recovery_seeds(prior: jax.Array, config: TrackerConfig) -> jax.Array:
-    """[B, C, S_r + 1, 3]: the prior turned about the robot by every evenly spaced yaw seed
-    (offset 0 is the prior itself: the believed position with any heading), plus the anchor
-    at the robot with the prior's yaw (the robot stands at the anchor)."""
+    """[B, C, S_r + 1, 3]: every evenly spaced yaw seed with the anchor at the robot (the
+    position is not trusted in recovery; the window spans the anchors it may be near), plus
+    the prior itself."""
     b, c = prior.shape[:2]
     grid = icp.broadcast_seeds(icp.yaw_seeds(config.recovery_yaw_seeds), b, c)
-    turned = pose2d.compose(grid, prior[:, :, None])
-    at_anchor = prior.at[..., :2].set(0.0)
-    return jnp.concatenate([turned, at_anchor[:, :, None]], axis=2)
+    return jnp.concatenate([grid, prior[:, :, None]], axis=2)
 
 
 def select(c: Candidates, position: jax.Array) -> Candidates:

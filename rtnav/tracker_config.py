@@ -27,6 +27,10 @@ class TrackerConfig:
     """Evenly spaced yaw seeds on recovery (-180..165 deg every 15 deg), plus the prior."""
     recovery_after: int = 3
     """Consecutive failed decisions that put a row into recovery (ours)."""
+    good_confidence: float = 0.5
+    """A decision fails unless it localised with at least this confidence (ours; the
+    verifier's high-confidence level): weak but consistent fits still correct the belief,
+    yet a run of them starts recovery instead of locking onto a wrong local fit."""
     recovery_behind: int = 1
     """Recovery window: anchors current + recovery_behind ..."""
     recovery_ahead: int = 2
@@ -52,7 +56,8 @@ class TrackerConfig:
     closure_bearing_deg: float = 30.0
     """... and within this bearing (checked only when next is >= closure_translation away)."""
     rebuild_ratio: float = 1.5
-    """Rebuild the weaker side when the other's quality (conf x sqrt(inliers)) is this much higher."""
+    """Rebuild the weaker side when the other's quality (conf x sqrt(inliers)) is this much
+    higher."""
 
     # Promotion votes.
     vote_quality_ratio: float = 0.85
@@ -95,7 +100,10 @@ class TrackerConfig:
 
     def __post_init__(self) -> None:
         positive = (
-            "closure_translation", "rebuild_ratio", "vote_near", "consistency_translation",
+            "closure_translation",
+            "rebuild_ratio",
+            "vote_near",
+            "consistency_translation",
             "jump_ratio",
         )
         for name in positive:
@@ -104,13 +112,21 @@ class TrackerConfig:
         if len(self.tracking_yaw_offsets_deg) < 1:
             raise ValueError("TrackerConfig.tracking_yaw_offsets_deg must hold at least one offset")
         if self.recovery_yaw_seeds < 1:
-            raise ValueError(f"TrackerConfig.recovery_yaw_seeds must be >= 1, got {self.recovery_yaw_seeds}")
+            raise ValueError(
+                f"TrackerConfig.recovery_yaw_seeds must be >= 1, got {self.recovery_yaw_seeds}"
+            )
         if self.recovery_after < 1:
-            raise ValueError(f"TrackerConfig.recovery_after must be >= 1, got {self.recovery_after}")
+            raise ValueError(
+                f"TrackerConfig.recovery_after must be >= 1, got {self.recovery_after}"
+            )
         if self.recovery_behind < 0 or self.recovery_ahead < 1:
-            raise ValueError("TrackerConfig recovery window needs recovery_behind >= 0, recovery_ahead >= 1")
+            raise ValueError(
+                "TrackerConfig recovery window needs recovery_behind >= 0, recovery_ahead >= 1"
+            )
         if not 0.0 < self.recovery_fraction <= 1.0:
-            raise ValueError(f"TrackerConfig.recovery_fraction must be in (0, 1], got {self.recovery_fraction}")
+            raise ValueError(
+                f"TrackerConfig.recovery_fraction must be in (0, 1], got {self.recovery_fraction}"
+            )
         if not 0 < self.votes_needed <= self.votes_window:
             raise ValueError("TrackerConfig needs 0 < votes_needed <= votes_window")
         if not 0 < self.similar_votes_needed <= self.similar_votes_window:
@@ -118,7 +134,9 @@ class TrackerConfig:
         if not 1 <= self.trend_decreases < self.trend_samples:
             raise ValueError("TrackerConfig needs 1 <= trend_decreases < trend_samples")
         if self.consistency_frames < 1:
-            raise ValueError(f"TrackerConfig.consistency_frames must be >= 1, got {self.consistency_frames}")
+            raise ValueError(
+                f"TrackerConfig.consistency_frames must be >= 1, got {self.consistency_frames}"
+            )
         if not self.windows or min(self.windows) < 2:
             raise ValueError(f"TrackerConfig.windows must be sizes >= 2, got {self.windows}")
 

@@ -92,6 +92,9 @@ def candidate_block(
     reg: Registration,
     chosen_pose: jax.Array,
     prior: jax.Array,
+    chosen_inliers: jax.Array,
+    chosen_overlap: jax.Array,
+    chosen_median: jax.Array,
     confidence: jax.Array,
     quality: jax.Array,
     accepted: jax.Array,
@@ -100,9 +103,10 @@ def candidate_block(
 ) -> jax.Array:
     """[B, C, len(CANDIDATE_NAMES)] float32 features of every registered candidate.
 
-    chosen_pose, prior: [B, C, 3] (anchor in the scan frame); confidence, quality, accepted:
-    [B, C] of the chosen basin; scan_mask [B, P], anchor_mask [B, C, P'] (for point-based
-    kernels; the Registration already counts the points).
+    chosen_pose, prior: [B, C, 3] (anchor in the scan frame); chosen_inliers, chosen_overlap,
+    chosen_median (m), confidence, quality, accepted: [B, C] of the basin the tracker uses;
+    scan_mask [B, P], anchor_mask [B, C, P'] (for point-based kernels; the Registration
+    already counts the points).
     """
     del scan_mask, anchor_mask  # used once point-based kernels are wired in
     reg = _pad_basins(reg)
@@ -117,8 +121,8 @@ def candidate_block(
     spread_r = jnp.max(jnp.where(vk, jnp.abs(rel[..., 2]), 0.0), axis=-1)
     d_prior = chosen_pose - prior
     cols = [
-        confidence, quality, reg.basin_inliers[..., 0].astype(f),
-        reg.basin_overlap[..., 0], reg.basin_median_residual[..., 0], accepted.astype(f), reg.multimodal.astype(f),
+        confidence, quality, chosen_inliers.astype(f), chosen_overlap, chosen_median,
+        accepted.astype(f), reg.multimodal.astype(f),
         reg.ratio, reg.margin, reg.basin_count.astype(f), reg.yaw_entropy, reg.yaw_peak_width,
         reg.n_source.astype(f), jnp.broadcast_to(reg.n_target[:, None], best.shape).astype(f),
         _at(reg.fitness, best), _at(reg.rmse, best), _at(reg.mean_residual, best),

@@ -111,14 +111,17 @@ def localise(
     measured: jax.Array,
     h_index: jax.Array,
     usable: jax.Array,
+    may_pend: jax.Array,
     config: TrackerConfig,
 ) -> Localisation:
     """Multi-frame consistency, assuming every relocalisation jump is authorised.
 
     state: TrackerState; odom_pose [B, 3]; anchor_pose [B, 3] memory pose of the anchor the
     localisation comes from; measured [B, 3] that anchor in the scan frame; h_index [B]: the
-    pair's current anchor; usable [B]: the closure produced a localisation. `authorise`
-    then withdraws the jumps the guard refuses.
+    pair's current anchor; usable [B]: the closure produced a localisation; may_pend [B]:
+    an inconsistent localisation may start or confirm a pending one (a recovering row's
+    tracking-only frames may not, so they cannot displace its recovery hypothesis).
+    `authorise` then withdraws the jumps the guard refuses.
     """
     robot = pose2d.compose(anchor_pose, pose2d.invert(measured))
     corr = pose2d.compose(robot, pose2d.invert(odom_pose))
@@ -127,8 +130,11 @@ def localise(
     tr, rot = config.consistency_translation, config.consistency_rotation_deg
     same = h_index == state.current
     consistent = usable & same & within(innovation, tr, rot)
-    off = usable & ~consistent
-    agrees = (state.pending_anchor == h_index) & within(
+    off = usable & ~consistent & may_pend
+    keep = usable & ~consistent & ~may_pend
+    # Agreement is on the correction (the odometry frame in the memory frame), which does not
+    # change as the robot moves: frames at different anchors can confirm each other.
+    agrees = (state.pending_anchor >= 0) & within(
         pose2d.compose(pose2d.invert(state.pending_correction), corr), tr, rot
     )
     count = jnp.where(off, jnp.where(agrees, state.pending_count + 1, 1), 0)
@@ -143,9 +149,13 @@ def localise(
         jump_wanted=jump,
         jumped=jump,
         innovation=jnp.where(usable[:, None], innovation, 0.0),
-        pending_anchor=jnp.where(off & ~confirmed, h_index, -1).astype(jnp.int32),
+        pending_anchor=jnp.where(
+            keep, state.pending_anchor, jnp.where(off & ~confirmed, h_index, -1)
+        ).astype(jnp.int32),
         pending_correction=jnp.where(off[:, None], corr, state.pending_correction),
-        pending_count=jnp.where(off & ~confirmed, count, 0).astype(jnp.int32),
+        pending_count=jnp.where(
+            keep, state.pending_count, jnp.where(off & ~confirmed, count, 0)
+        ).astype(jnp.int32),
     )
 
 
@@ -222,6 +232,4 @@ def promotion_due(
     cast = idx < vote_count[:, None]
     short = jnp.sum(votes & cast & (idx < config.votes_window), axis=1)
     long = jnp.sum(votes & cast & (idx < config.similar_votes_window), axis=1)
-    return jnp.where(
-        similar, long >= config.similar_votes_needed, short >= config.votes_needed
-    )
+    return jnp.where(similar, long >= config.similar_votes_needed, short >= config.votes_needed)
