@@ -29,6 +29,7 @@ def environment() -> dict:
         "device_kind": devices[0].device_kind,
         "device_count": len(devices),
         "host_cpus": os.cpu_count(),
+        "load_average": os.getloadavg(),  # other work on the host skews CPU figures
         "platform": platform.platform(),
         "python": sys.version.split()[0],
         "versions": versions,
