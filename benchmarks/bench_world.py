@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import asdict
 
 import jax
 import jax.numpy as jnp
@@ -112,6 +113,8 @@ def main() -> None:
             "benchmark": "world",
             "what": "one 0.5 s kinematic-body chunk + one 360-beam LiDAR scan per row, per step",
             "family": args.family,
+            "body_config": asdict(KinematicBody().config),
+            "lidar_config": asdict(LidarConfig()),
             "environment": env,
             "results": rows,
         },
