@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -122,16 +123,24 @@ def _check(odom: Odometry, velocity: jax.Array, name: str) -> jax.Array:
     return velocity
 
 
-def _integrate(odom: Odometry, step_velocity, n: int, dt: float, active) -> Odometry:
-    """Composes n steps; step_velocity(i) -> [B, 3] body velocity of step i."""
+@partial(jax.jit, static_argnames=("n", "dt"))
+def _compose(pose, dist, velocity, noise, n: int, dt: float):
+    """n steps of velocity [B, 3] + noise [n or 1, B, 3] composed onto pose [B, 3], dist [B].
+
+    Jitted so that eager callers (one call per chunk) reuse one compiled loop per shape.
+    """
 
     def body(i, carry):
         pose, dist = carry
-        v = step_velocity(i)
-        delta = jnp.stack([v[:, 0] * dt, v[:, 1] * dt, v[:, 2] * dt], axis=-1)
+        v = velocity + noise[jnp.minimum(i, noise.shape[0] - 1)]
+        delta = v * dt
         return pose2d.compose(pose, delta), dist + jnp.hypot(v[:, 0], v[:, 1]) * dt
 
-    pose, dist = jax.lax.fori_loop(0, n, body, (odom.pose, odom.distance))
+    return jax.lax.fori_loop(0, n, body, (pose, dist))
+
+
+def _integrate(odom: Odometry, velocity, noise, n: int, dt: float, active) -> Odometry:
+    pose, dist = _compose(odom.pose, odom.distance, velocity, noise, n, dt)
     if active is not None:
         active = jnp.asarray(active, bool)
         pose = jnp.where(active[:, None], pose, odom.pose)
@@ -149,7 +158,8 @@ def integrate_command(
     """Dead-reckons the commanded body velocity cmd [B, 3] (vx m/s, vy m/s, wz rad/s) held for
     `seconds` (a multiple of dt), on rows active [B] bool (None: all)."""
     cmd = _check(odom, cmd, "cmd")
-    return _integrate(odom, lambda i: cmd, _steps(seconds, dt), dt, active)
+    n = _steps(seconds, dt)
+    return _integrate(odom, cmd, jnp.zeros((1,) + cmd.shape, jnp.float32), n, dt, active)
 
 
 def integrate_measured(
@@ -170,7 +180,7 @@ def integrate_measured(
     )
     biased = velocity * jnp.stack([odom.scale, odom.scale, jnp.ones_like(odom.scale)], -1)
     biased = biased.at[:, 2].add(odom.yaw_bias)
-    return _integrate(odom, lambda i: biased + noise[i], n, config.dt, active)
+    return _integrate(odom, biased, noise, n, config.dt, active)
 
 
 def integrate(

@@ -188,7 +188,7 @@ def track(
         similar_all, jnp.maximum(h_index - 1, 0)
     )
     request = (
-        active & has_next & prop.accepted & ~changed_p
+        active & has_next & prop.accepted & ~ambiguous & ~changed_p
         & tracker_rules.promotion_due(votes, vote_count, similar, config)
     )  # fmt: skip
 
