@@ -19,11 +19,10 @@ import numpy as np
 from benchmarks.common import environment, write_result
 from rtnav.compile_cache import enable_compilation_cache
 from rtnav.configurations import PAPER_TABLE, resolve
-from rtnav.envs.bodies.kinematic import KinematicBody
 from rtnav.episode_pool import episode_pool
 from rtnav.policies.surrogate import SurrogatePolicy
-from rtnav.runner import Engine, run_batch
-from rtnav.settings import EvalSettings
+from rtnav.runner import run_batch
+from rtnav.settings import EvalSettings, make_engine
 
 
 def main() -> None:
@@ -38,15 +37,7 @@ def main() -> None:
     env = environment()
     s = EvalSettings()
     configs = resolve(args.configs)
-    engine = Engine(
-        body=KinematicBody(s.kinematic),
-        policy=SurrogatePolicy(),
-        lidar=s.lidar,
-        protocol=s.protocol,
-        memory=s.memory,
-        tracker=s.tracker,
-        runner=replace(s.runner, batch_episodes=args.episodes),
-    )
+    engine = make_engine(s, SurrogatePolicy(), replace(s.runner, batch_episodes=args.episodes))
     pool, scenes = episode_pool(args.family, args.episodes * (1 + args.batches), 0)
     per = args.episodes
     t0 = time.perf_counter()

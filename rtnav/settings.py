@@ -23,7 +23,7 @@ from rtnav.envs.bodies.kinematic import KinematicConfig
 from rtnav.envs.lidar import LidarConfig
 from rtnav.protocol import ProtocolConfig
 from rtnav.route_memory import MemoryConfig
-from rtnav.runner import RunnerConfig
+from rtnav.runner import Engine, RunnerConfig
 from rtnav.tracker_config import TrackerConfig
 
 POLICIES = ("surrogate", "oracle_expert")
@@ -95,3 +95,18 @@ def load(path: Path | None = None, overrides: dict | None = None) -> EvalSetting
     if overrides:
         settings = _replace(settings, {k: v for k, v in overrides.items() if v is not None}, "")
     return settings
+
+
+def make_engine(settings: EvalSettings, policy, runner: RunnerConfig | None = None) -> Engine:
+    """The runner's engine for these settings with the given policy (kinematic body)."""
+    from rtnav.envs.bodies.kinematic import KinematicBody
+
+    return Engine(
+        body=KinematicBody(settings.kinematic),
+        policy=policy,
+        lidar=settings.lidar,
+        protocol=settings.protocol,
+        memory=settings.memory,
+        tracker=settings.tracker,
+        runner=runner or settings.runner,
+    )

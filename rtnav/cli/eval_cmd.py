@@ -43,11 +43,10 @@ def eval_command(
 
     from rtnav import settings as settings_mod
     from rtnav.configurations import resolve
-    from rtnav.envs.bodies.kinematic import KinematicBody
     from rtnav.episode_pool import episode_pool
     from rtnav.report import format_table, table_one
     from rtnav.results import RunDir, write_json
-    from rtnav.runner import Engine, run
+    from rtnav.runner import run
 
     overrides = {"family": family, "episodes": episodes, "seed": seed, "policy": policy}
     if configs is not None:
@@ -60,15 +59,7 @@ def eval_command(
     chosen = resolve(list(s.configurations))
     pool, scenes = episode_pool(s.family, s.episodes, s.seed)  # validates before writing
     run_dir = RunDir(out, s.to_dict(), resume)
-    engine = Engine(
-        body=KinematicBody(s.kinematic),
-        policy=make_policy(s.policy),
-        lidar=s.lidar,
-        protocol=s.protocol,
-        memory=s.memory,
-        tracker=s.tracker,
-        runner=s.runner,
-    )
+    engine = settings_mod.make_engine(s, make_policy(s.policy))
     typer.echo(
         f"{len(pool)} episodes x {len(chosen)} configurations, policy {s.policy}"
         f"{' (behavioural surrogate, not a VLM)' if s.policy == 'surrogate' else ''}, "

@@ -7,12 +7,11 @@ import numpy as np
 import pytest
 
 from rtnav import configurations
-from rtnav.envs.bodies.kinematic import KinematicBody
 from rtnav.episode_pool import episode_pool
 from rtnav.policies.oracle_expert import OracleExpert
 from rtnav.results import RunDir, read_tables
 from rtnav.runner import Engine, RunnerConfig, run, run_batch
-from rtnav.settings import EvalSettings
+from rtnav.settings import EvalSettings, make_engine
 
 PER_BATCH = 2
 CONFIGS = configurations.resolve("language_only,full_oracle,online")
@@ -20,16 +19,8 @@ CONFIGS = configurations.resolve("language_only,full_oracle,online")
 
 @pytest.fixture(scope="module")
 def engine() -> Engine:
-    s = EvalSettings()
-    return Engine(
-        body=KinematicBody(s.kinematic),
-        policy=OracleExpert(),
-        lidar=s.lidar,
-        protocol=s.protocol,
-        memory=s.memory,
-        tracker=s.tracker,
-        runner=RunnerConfig(batch_episodes=PER_BATCH, block_chunks=25),
-    )
+    runner = RunnerConfig(batch_episodes=PER_BATCH, block_chunks=25)
+    return make_engine(EvalSettings(), OracleExpert(), runner)
 
 
 @pytest.fixture(scope="module")
