@@ -58,3 +58,28 @@ def format_table(rows: list[dict]) -> str:
             f"{100 * r['sr']:.1f} ({r['successes']}/{r['outbound']}) | {p} |"
         )
     return "\n".join(lines)
+
+
+def arbiter_table(steps: dict[str, np.ndarray], configs: list[str]) -> str:
+    """The paper's Table II over Return decisions of the arbitrating configurations: arbiter
+    reason shares per configuration, then post-hoc override correctness (is each executed
+    override in the simulator's true directional class of the target anchor?)."""
+    from rtnav.action_arbiter import override_agrees
+
+    ret = steps["leg"] == "return"
+    keep = ret & np.isin(steps["configuration"], configs)
+    if not keep.any():
+        return ""
+    table = metrics.reason_table(
+        steps["arbiter_reason"][keep], steps["configuration"][keep], family="arbiter"
+    )
+    lines = [metrics.format_reason_table(table), "", "post-hoc override correctness:"]
+    for name in configs:
+        sel = keep & (steps["configuration"] == name)
+        agrees = np.asarray(override_agrees(steps["kind"][sel], steps["true_bearing"][sel]))
+        n, k, share = metrics.override_correctness(steps["overridden"][sel], agrees)
+        lines.append(
+            f"  {name}: {k}/{n} overrides in the true class"
+            + (f" ({100 * share:.1f}%)" if n else "")
+        )
+    return "\n".join(lines)

@@ -44,8 +44,8 @@ def eval_command(
     from rtnav import settings as settings_mod
     from rtnav.configurations import resolve
     from rtnav.episode_pool import episode_pool
-    from rtnav.report import format_table, table_one
-    from rtnav.results import RunDir, write_json
+    from rtnav.report import arbiter_table, format_table, table_one
+    from rtnav.results import RunDir, read_tables, write_json
     from rtnav.runner import run
 
     overrides = {"family": family, "episodes": episodes, "seed": seed, "policy": policy}
@@ -79,3 +79,9 @@ def eval_command(
     (out / "table1.md").write_text(table + "\n")
     write_json(out / "summary.json", {"table1": rows})
     typer.echo(table)
+    arbitrating = [c.name for c in chosen if c.arbiter]
+    if arbitrating:
+        steps = read_tables(out / "steps", sorted(run_dir.finished()))
+        table2 = arbiter_table(steps, arbitrating)
+        (out / "table2.txt").write_text(table2 + "\n")
+        typer.echo("\nArbiter outcomes over Return decisions (Table II):\n" + table2)
