@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from rtnav.cli import eval_cmd, scene_cmd
+from rtnav.cli import episodes_cmd, eval_cmd, scene_cmd, surrogate_cmd
 
 app = typer.Typer(
     name="rtnav",
@@ -14,6 +14,8 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 app.add_typer(scene_cmd.app, name="scene")
+app.add_typer(episodes_cmd.app, name="episodes")
+app.add_typer(surrogate_cmd.app, name="surrogate")
 app.command("eval")(eval_cmd.eval_command)
 
 
