@@ -27,10 +27,10 @@ class TrackerConfig:
     """Evenly spaced yaw seeds on recovery (-180..165 deg every 15 deg), plus the prior."""
     recovery_after: int = 3
     """Consecutive failed decisions that put a row into recovery (ours)."""
-    good_confidence: float = 0.5
-    """A decision fails unless it localised with at least this confidence (ours; the
-    verifier's high-confidence level): weak but consistent fits still correct the belief,
-    yet a run of them starts recovery instead of locking onto a wrong local fit."""
+    good_confidence: float = 0.7
+    """A decision fails unless it localised with at least this confidence (ours): weak but
+    consistent fits still correct the belief, yet a run of them starts recovery instead of
+    locking onto a wrong local fit."""
     recovery_behind: int = 1
     """Recovery window: anchors current + recovery_behind ..."""
     recovery_ahead: int = 2

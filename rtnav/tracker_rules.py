@@ -119,7 +119,7 @@ def localise(
     state: TrackerState; odom_pose [B, 3]; anchor_pose [B, 3] memory pose of the anchor the
     localisation comes from; measured [B, 3] that anchor in the scan frame; h_index [B]: the
     pair's current anchor; usable [B]: the closure produced a localisation; may_pend [B]:
-    an inconsistent localisation may start or confirm a pending one (a recovering row's
+    this frame may start, confirm or clear a pending localisation (a recovering row's
     tracking-only frames may not, so they cannot displace its recovery hypothesis).
     `authorise` then withdraws the jumps the guard refuses.
     """
@@ -131,7 +131,7 @@ def localise(
     same = h_index == state.current
     consistent = usable & same & within(innovation, tr, rot)
     off = usable & ~consistent & may_pend
-    keep = usable & ~consistent & ~may_pend
+    keep = ~may_pend
     # Agreement is on the correction (the odometry frame in the memory frame), which does not
     # change as the robot moves: frames at different anchors can confirm each other.
     agrees = (state.pending_anchor >= 0) & within(
