@@ -169,16 +169,12 @@ def oracle_estimate(
     target = oracle_target(memory, true_pose, state.current, oracle)
     target = jnp.where(state.active, target, jnp.maximum(state.current - 1, 0))
     current = jnp.where(state.active & (memory.count > 1), target + 1, state.current)
-    t_true = route_memory.take(memory.true_pose, target)
-    s0 = memory.true_pose[:, 0]
-    rel = pose2d.compose(pose2d.invert(true_pose), t_true)
-    home = pose2d.compose(pose2d.invert(true_pose), s0)
-    q = _quantities(memory, rel, home, jnp.linalg.norm(t_true[:, :2] - s0[:, :2], axis=-1), target)
+    q = true_geometry(memory, true_pose, target)
     names = decision_names(config)
     ones = jnp.ones((b,), bool)
     est = RouteEstimate(
         current=current.astype(jnp.int32),
-        pose=pose2d.compose(pose2d.invert(s0), true_pose),
+        pose=pose2d.compose(pose2d.invert(memory.true_pose[:, 0]), true_pose),
         confidence=jnp.ones((b,), jnp.float32),
         relocalised=ones,
         multimodal=~ones,

@@ -24,7 +24,9 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from rtnav.kernels import localizability as kloc
 from rtnav.kernels import pose2d
+from rtnav.kernels import scan_context as ksc
 from rtnav.kernels.voxel import voxel_downsample
 from rtnav.odometry import Odometry
 
@@ -77,6 +79,9 @@ class RouteMemory:
     feature: [B, K] bool, heading change since the previous anchor > feature_turn_deg.
     count: [B] int32 anchors recorded. frozen: [B] bool, finalized (no more anchors).
     overflow: [B] bool, an anchor was due but the capacity was full.
+    localizability: kernels.localizability.Localizability with fields [B, K, ...] of each
+        anchor's points (computed once at recording, for the registration features).
+    context: [B, K, rings, sectors] Scan Context descriptor of each anchor.
     """
 
     points: jax.Array
@@ -89,6 +94,8 @@ class RouteMemory:
     count: jax.Array
     frozen: jax.Array
     overflow: jax.Array
+    localizability: kloc.Localizability
+    context: jax.Array
 
     @property
     def capacity(self) -> int:
@@ -106,6 +113,9 @@ def init_memory(batch: int, config: MemoryConfig = DEFAULT_MEMORY) -> RouteMemor
         raise ValueError(f"batch must be >= 1, got {batch}")
     b, k, p = batch, config.capacity, config.points
     z3 = jnp.zeros((b, k, 3), jnp.float32)
+    loc, ctx = jax.eval_shape(
+        _describe, jnp.zeros((b, k, p, 2), jnp.float32), jnp.zeros((b, k, p), bool)
+    )
     return RouteMemory(
         points=jnp.zeros((b, k, p, 2), jnp.float32),
         mask=jnp.zeros((b, k, p), bool),
@@ -117,11 +127,19 @@ def init_memory(batch: int, config: MemoryConfig = DEFAULT_MEMORY) -> RouteMemor
         count=jnp.zeros((b,), jnp.int32),
         frozen=jnp.zeros((b,), bool),
         overflow=jnp.zeros((b,), bool),
+        localizability=jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), loc),
+        context=jnp.zeros(ctx.shape, ctx.dtype),
     )
 
 
+def _describe(pts: jax.Array, msk: jax.Array):
+    """Localizability and Scan Context of point sets [..., P, 2] (masks [..., P])."""
+    return kloc.localizability(pts, msk), ksc.descriptor(pts, msk)
+
+
 def _points(memory: RouteMemory, scan_pts, scan_mask, add, config: MemoryConfig):
-    """Voxelised [B, P, 2] points + mask for the rows that add an anchor (skipped if none)."""
+    """Voxelised [B, P, 2] points + mask, their localizability and Scan Context, for the rows
+    that add an anchor (all skipped when none does)."""
     b, _, p = memory.mask.shape
     scan_pts = jnp.asarray(scan_pts, jnp.float32)
     scan_mask = jnp.asarray(scan_mask, bool)
@@ -129,23 +147,28 @@ def _points(memory: RouteMemory, scan_pts, scan_mask, add, config: MemoryConfig)
         raise ValueError(f"scan_pts must be [B={b}, M, 2], got shape {scan_pts.shape}")
     if scan_mask.shape != scan_pts.shape[:2]:
         raise ValueError(f"scan_mask must be {scan_pts.shape[:2]}, got {scan_mask.shape}")
-    if not config.voxelise:
-        if scan_pts.shape[1] != p:
-            raise ValueError(f"pre-voxelised scans must have P={p} points, got {scan_pts.shape[1]}")
-        return scan_pts, scan_mask
+    if not config.voxelise and scan_pts.shape[1] != p:
+        raise ValueError(f"pre-voxelised scans must have P={p} points, got {scan_pts.shape[1]}")
 
-    def voxelise(_):
-        return voxel_downsample(scan_pts, scan_mask, config.voxel, p)
+    def build(_):
+        if config.voxelise:
+            pts, msk = voxel_downsample(scan_pts, scan_mask, config.voxel, p)
+        else:
+            pts, msk = scan_pts, scan_mask
+        return (pts, msk) + _describe(pts, msk)
 
     def skip(_):
-        return jnp.zeros((b, p, 2), jnp.float32), jnp.zeros((b, p), bool)
+        shapes = jax.eval_shape(build, None)
+        return jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
 
-    # Most chunks add no anchor: skip the sort-based voxel grid then.
-    return jax.lax.cond(jnp.any(add), voxelise, skip, None)
+    # Most chunks add no anchor: skip the voxel grid, normals and descriptors then.
+    return jax.lax.cond(jnp.any(add), build, skip, None)
 
 
-def _append(memory, odom: Odometry, pts, msk, true_pose, add, config: MemoryConfig):
-    """Writes an anchor at slot count[b] of rows add [B] bool."""
+def _append(memory, odom: Odometry, described, true_pose, add, config: MemoryConfig):
+    """Writes an anchor (described = points, mask, localizability, context of every row) at
+    slot count[b] of rows add [B] bool."""
+    pts, msk, loc, ctx = described
     k = memory.capacity
     slot = jnp.minimum(memory.count, k - 1)
     onehot = (jnp.arange(k)[None, :] == slot[:, None]) & add[:, None]  # [B, K]
@@ -169,6 +192,8 @@ def _append(memory, odom: Odometry, pts, msk, true_pose, add, config: MemoryConf
         edge=put(memory.edge, edge),
         feature=put(memory.feature, turn & ~first),
         count=memory.count + add.astype(jnp.int32),
+        localizability=jax.tree.map(put, memory.localizability, loc),
+        context=put(memory.context, ctx),
     )
 
 
@@ -200,8 +225,9 @@ def record(
     )
     room = memory.count < memory.capacity - 1  # slot K-1 stays free for the final anchor
     add = active & due & room
-    pts, msk = _points(memory, scan_pts, scan_mask, add, config)
-    out = _append(memory, odom, pts, msk, true_pose, add, config)
+    out = _append(
+        memory, odom, _points(memory, scan_pts, scan_mask, add, config), true_pose, add, config
+    )
     return out.replace(overflow=out.overflow | (active & due & ~room))
 
 
@@ -219,8 +245,9 @@ def finalize(
     Arguments as `record`. A row finalized without any anchor gets the final anchor as anchor 0.
     """
     rows = jnp.asarray(rows, bool) & ~memory.frozen
-    pts, msk = _points(memory, scan_pts, scan_mask, rows, config)
-    out = _append(memory, odom, pts, msk, true_pose, rows, config)
+    out = _append(
+        memory, odom, _points(memory, scan_pts, scan_mask, rows, config), true_pose, rows, config
+    )
     return out.replace(frozen=memory.frozen | rows)
 
 
@@ -236,6 +263,17 @@ def gather(memory: RouteMemory, index: jax.Array) -> tuple[jax.Array, jax.Array,
     recorded = (jnp.asarray(index) >= 0) & (jnp.asarray(index) < memory.count[:, None])
     pose = jnp.take_along_axis(memory.pose, idx[:, :, None], axis=1)
     return pts, msk & recorded[:, :, None], pose
+
+
+def gather_descriptions(memory: RouteMemory, index: jax.Array):
+    """Localizability (fields [B, C, ...]) and Scan Context [B, C, rings, sectors] of anchors
+    index [B, C] (clipped to the capacity)."""
+    idx = jnp.clip(jnp.asarray(index, jnp.int32), 0, memory.capacity - 1)
+
+    def at(field):
+        return jnp.take_along_axis(field, idx.reshape(idx.shape + (1,) * (field.ndim - 2)), axis=1)
+
+    return jax.tree.map(at, memory.localizability), at(memory.context)
 
 
 def take(field: jax.Array, index: jax.Array) -> jax.Array:

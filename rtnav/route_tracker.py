@@ -27,7 +27,12 @@ from rtnav.route_estimate import RouteEstimate, TrackOutcome, geometry
 from rtnav.route_memory import RouteMemory
 from rtnav.tracker_candidates import Candidates
 from rtnav.tracker_config import DEFAULT_TRACKER, TrackerConfig
-from rtnav.tracker_features import CANDIDATE_NAMES, TRACKER_NAMES, decision_names
+from rtnav.tracker_features import (
+    CANDIDATE_NAMES,
+    TRACKER_NAMES,
+    decision_names,
+    describe_scan,
+)
 from rtnav.tracker_state import TrackerState, merge
 from rtnav.tracker_state import init_tracker as _init
 
@@ -48,12 +53,12 @@ def _empty(b: int, c: int) -> Candidates:
     return Candidates(
         index=jnp.full((b, c), -1, jnp.int32), valid=f, pose=jnp.zeros((b, c, 3)),
         prior=jnp.zeros((b, c, 3)), inliers=jnp.zeros((b, c), jnp.int32), overlap=z, median=z,
-        confidence=z, quality=z, accepted=f, multimodal=f, ratio=z,
+        confidence=z, quality=z, accepted=f, multimodal=f, weak=f, ratio=z,
         features=jnp.zeros((b, c, len(CANDIDATE_NAMES)), jnp.float32),
     )  # fmt: skip
 
 
-def _recovery(state, memory, robot, scan, scan_mask, recovering, config: TrackerConfig):
+def _recovery(state, memory, robot, scan, scan_mask, described, recovering, config):
     """Wide registration of up to R recovering rows. Returns (Candidates [B, C_r], in_call [B])."""
     b = scan.shape[0]
     r, c = config.recovery_rows(b), config.recovery_window
@@ -66,13 +71,15 @@ def _recovery(state, memory, robot, scan, scan_mask, recovering, config: Tracker
         idx = cand.recovery_index(state.current[rows], config)
         prior = cand.priors(sub, idx, robot[rows])
         got = cand.register(
-            scan[rows], scan_mask[rows], sub, idx, robot[rows],
+            scan[rows], scan_mask[rows], jax.tree.map(lambda a: a[rows], described), sub, idx,
+            robot[rows],
             cand.recovery_seeds(prior, config), config.min_confidence_recovery, config,
         )  # fmt: skip
         keep = sel[:, None]
         got = got.replace(
-            valid=got.valid & keep, accepted=got.accepted & keep, multimodal=got.multimodal & keep
-        )
+            valid=got.valid & keep, accepted=got.accepted & keep,
+            multimodal=got.multimodal & keep, weak=got.weak & keep,
+        )  # fmt: skip
         full = jax.tree.map(lambda e, g: e.at[rows].set(g), _empty(b, c), got)
         return full, jnp.zeros((b,), bool).at[rows].set(sel)
 
@@ -89,9 +96,9 @@ def _pick(use: jax.Array, a: Candidates, b: Candidates) -> Candidates:
 
 
 def _mark(similar: jax.Array, c: Candidates) -> jax.Array:
-    """self_similar [B, K] with the anchors of multimodal candidates set."""
+    """self_similar [B, K] with the anchors of multimodal or weakly localizable candidates set."""
     k = similar.shape[1]
-    hit = (c.index[..., None] == jnp.arange(k)) & c.multimodal[..., None]
+    hit = (c.index[..., None] == jnp.arange(k)) & (c.multimodal | c.weak)[..., None]
     return similar | jnp.any(hit, axis=1)
 
 
@@ -128,11 +135,14 @@ def track(
     # 1-2. Registrations.
     t_idx = cand.tracking_index(state.current)
     t_prior = cand.priors(memory, t_idx, robot)
+    described = describe_scan(scan_pts, scan_mask)
     trk = cand.register(
-        scan_pts, scan_mask, memory, t_idx, robot, cand.tracking_seeds(t_prior, config),
+        scan_pts, scan_mask, described, memory, t_idx, robot, cand.tracking_seeds(t_prior, config),
         config.min_confidence, config,
     )  # fmt: skip
-    rec, in_rec = _recovery(state, memory, robot, scan_pts, scan_mask, recovering, config)
+    rec, in_rec = _recovery(
+        state, memory, robot, scan_pts, scan_mask, described, recovering, config
+    )
     # The current anchor keeps the pair unless another is clearly better (jump_ratio).
     favour = jnp.where(rec.index == state.current[:, None], config.jump_ratio, 1.0)
     best = jnp.argmax(jnp.where(rec.accepted, rec.quality * favour, -1.0), axis=1)

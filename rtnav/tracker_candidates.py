@@ -18,7 +18,7 @@ from rtnav import route_memory
 from rtnav.kernels import icp, pose2d
 from rtnav.route_memory import RouteMemory
 from rtnav.tracker_config import TrackerConfig
-from rtnav.tracker_features import candidate_block
+from rtnav.tracker_features import ScanDescription, candidate_block
 
 
 @struct.dataclass
@@ -36,6 +36,7 @@ class Candidates:
     quality: jax.Array  # confidence x sqrt(inliers); 0 when not accepted
     accepted: jax.Array  # bool: passed the rejection rules
     multimodal: jax.Array  # bool
+    weak: jax.Array  # bool: the anchor's geometry is weakly localizable
     ratio: jax.Array  # second / best basin score
     features: jax.Array  # [.., F_c]
 
@@ -73,6 +74,7 @@ def _choose_basin(reg: icp.Registration, prior: jax.Array, config: TrackerConfig
 def register(
     scan: jax.Array,
     scan_mask: jax.Array,
+    described: ScanDescription,
     memory: RouteMemory,
     index: jax.Array,
     robot: jax.Array,
@@ -82,7 +84,8 @@ def register(
 ) -> Candidates:
     """Registers anchors index [B, C] onto scan [B, P, 2] (+ mask) from seeds [B, C, S, 3].
 
-    robot: [B, 3] believed robot pose in the odometry frame (gives each candidate's prior).
+    described: the scan's `describe_scan` (for the features); robot: [B, 3] believed robot
+    pose in the odometry frame (gives each candidate's prior).
     """
     pts, msk, _ = route_memory.gather(memory, index)
     dup = jnp.concatenate(
@@ -114,9 +117,11 @@ def register(
         & (confidence >= min_confidence)
     )
     quality = jnp.where(accepted, confidence * jnp.sqrt(inliers.astype(jnp.float32)), 0.0)
-    feats = candidate_block(
-        reg, pose, prior, inliers, overlap, median, confidence, quality, accepted, scan_mask, msk
-    )
+    a_loc, a_ctx = route_memory.gather_descriptions(memory, index)
+    feats, weak = candidate_block(
+        reg, described, a_loc, a_ctx, k, pose, prior, inliers, overlap, median, confidence, quality,
+        accepted,
+    )  # fmt: skip
     return Candidates(
         index=jnp.where(valid, index, -1).astype(jnp.int32),
         valid=valid,
@@ -129,6 +134,7 @@ def register(
         quality=quality,
         accepted=accepted,
         multimodal=reg.multimodal & valid,
+        weak=weak & valid,
         ratio=reg.ratio,
         features=feats,
     )

@@ -78,7 +78,8 @@ class TrackerConfig:
     votes_window: int = 5
     similar_votes_needed: int = 5
     similar_votes_window: int = 8
-    """Self-similar anchors (seen multimodal) need 5 passing votes of the last 8."""
+    """Self-similar anchors (registered multimodal, or weakly localizable geometry such as a
+    bare corridor) need 5 passing votes of the last 8."""
 
     # Multi-frame consistency and ambiguity (ours: the paper gives no numbers).
     consistency_translation: float = 0.5

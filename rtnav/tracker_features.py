@@ -1,10 +1,10 @@
 """Feature vectors of the tracker: per registered candidate, and per decision.
 
-`candidate_block` turns one `Registration` into a per-candidate vector built from its fields
-(overlap, residuals, inliers, basin table, yaw-curve shape, point counts, estimate geometry).
-It is the single place to call `rtnav.kernels.features.registration_features` once that
-kernel exists (normals, degeneracy, localizability, Scan Context need the point sets, which
-is why the block receives them).
+`candidate_block` is one candidate's vector: the registration kernel's attempt features
+(`rtnav.kernels.features.registration_features`: ICP statistics, basins, localizability of
+the anchor and the scan, Scan Context) followed by the tracker's own view of the candidate
+(`CHOSEN_NAMES`: the basin it uses, which is the best one unless a multimodal near-tie lies
+closer to the prior, whether it passed the rejection rules, and its offset from the prior).
 
 `decision_names` lists the columns of `RouteEstimate.features`: the current ("cur_") and next
 ("next_") candidates' blocks, pair differences, tracker state, and the temporal windows.
@@ -14,28 +14,40 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from flax import struct
 
 from rtnav import feature_windows
+from rtnav.kernels import features as kfeatures
+from rtnav.kernels import localizability as kloc
 from rtnav.kernels import pose2d
+from rtnav.kernels import scan_context as ksc
 from rtnav.kernels.icp import Registration
 from rtnav.tracker_config import TrackerConfig
 
-_TOP = 4  # basins described per candidate (the paper's top 4)
-
-_BLOCK = (
-    "confidence", "quality", "inliers", "overlap", "median_residual", "accepted", "multimodal",
-    "ratio", "margin", "basin_count", "yaw_entropy", "yaw_peak_width", "n_source", "n_target",
-    "fitness", "rmse", "mean_residual", "iterations", "converged", "distance", "abs_bearing",
-    "prior_dt", "prior_dyaw", "basin_spread_t", "basin_spread_r",
-) + tuple(
-    f"basin{k}_{f}" for k in range(_TOP)
-    for f in ("score", "seeds", "overlap", "residual", "inliers")
-) + tuple(
-    f"basin{k}_{f}" for k in range(1, _TOP) for f in ("dx", "dy", "dtheta")
+CHOSEN_NAMES = (
+    "chosen_confidence", "chosen_quality", "chosen_inliers", "chosen_overlap",
+    "chosen_median_residual", "chosen_is_best", "accepted", "prior_dt", "prior_dyaw",
 )  # fmt: skip
 
-CANDIDATE_NAMES: tuple[str, ...] = _BLOCK
+CANDIDATE_NAMES: tuple[str, ...] = kfeatures.FEATURE_NAMES + CHOSEN_NAMES
 """Column names of `candidate_block`."""
+
+
+@struct.dataclass
+class ScanDescription:
+    """What the features need of the current scan, computed once per decision ([B] rows)."""
+
+    localizability: kloc.Localizability
+    context: jax.Array  # [B, rings, sectors] Scan Context descriptor
+
+
+def describe_scan(scan: jax.Array, scan_mask: jax.Array) -> ScanDescription:
+    """scan [B, P, 2] metres, body frame; scan_mask [B, P]."""
+    return ScanDescription(
+        localizability=kloc.localizability(scan, scan_mask),
+        context=ksc.descriptor(scan, scan_mask),
+    )
+
 
 PAIR_NAMES = ("pair_dconfidence", "pair_doverlap", "pair_dquality", "pair_dresidual")
 
@@ -65,31 +77,12 @@ def decision_names(config: TrackerConfig) -> tuple[str, ...]:
     )
 
 
-def _at(x: jax.Array, seed: jax.Array) -> jax.Array:
-    return jnp.take_along_axis(x, seed[..., None], axis=-1)[..., 0]
-
-
-def _pad_basins(reg: Registration) -> Registration:
-    """Basin tables padded to _TOP entries (an ICPConfig may report fewer)."""
-    k = reg.basin_score.shape[-1]
-    if k >= _TOP:
-        return reg
-
-    def pad(x, value=0):
-        width = [(0, 0)] * x.ndim
-        width[2] = (0, _TOP - k)
-        return jnp.pad(x, width, constant_values=value)
-
-    return reg.replace(
-        basin_valid=pad(reg.basin_valid, False), basin_score=pad(reg.basin_score),
-        basin_seeds=pad(reg.basin_seeds), basin_overlap=pad(reg.basin_overlap),
-        basin_median_residual=pad(reg.basin_median_residual),
-        basin_inliers=pad(reg.basin_inliers), basin_pose=pad(reg.basin_pose),
-    )  # fmt: skip
-
-
 def candidate_block(
     reg: Registration,
+    scan: ScanDescription,
+    anchor_loc: kloc.Localizability,
+    anchor_context: jax.Array,
+    chosen_basin: jax.Array,
     chosen_pose: jax.Array,
     prior: jax.Array,
     chosen_inliers: jax.Array,
@@ -98,46 +91,24 @@ def candidate_block(
     confidence: jax.Array,
     quality: jax.Array,
     accepted: jax.Array,
-    scan_mask: jax.Array,
-    anchor_mask: jax.Array,
-) -> jax.Array:
-    """[B, C, len(CANDIDATE_NAMES)] float32 features of every registered candidate.
+) -> tuple[jax.Array, jax.Array]:
+    """Features [B, C, len(CANDIDATE_NAMES)] of every registered candidate, and the anchors'
+    weak-localizability flags [B, C] bool.
 
-    chosen_pose, prior: [B, C, 3] (anchor in the scan frame); chosen_inliers, chosen_overlap,
-    chosen_median (m), confidence, quality, accepted: [B, C] of the basin the tracker uses;
-    scan_mask [B, P], anchor_mask [B, C, P'] (for point-based kernels; the Registration
-    already counts the points).
+    scan: `describe_scan` of the rows' scans; anchor_loc (fields [B, C, ...]) and
+    anchor_context [B, C, rings, sectors]: the anchors' recorded descriptions; chosen_basin
+    [B, C] int; chosen_pose, prior [B, C, 3] (anchor in the scan frame); chosen_inliers,
+    chosen_overlap, chosen_median (m), confidence, quality, accepted [B, C] of the basin the
+    tracker uses.
     """
-    del scan_mask, anchor_mask  # used once point-based kernels are wired in
-    reg = _pad_basins(reg)
+    sc = ksc.match(scan.context, anchor_context)
+    kernel, _ = kfeatures.registration_features(reg, anchor_loc, scan.localizability, sc)
     f = jnp.float32
-    best = reg.best_seed
-    b0 = reg.basin_pose[..., :1, :]
-    rel = reg.basin_pose[..., 1:, :] - b0  # [B, C, K-1, 3]
-    rel = rel.at[..., 2].set(pose2d.wrap_angle(rel[..., 2]))
-    vk = reg.basin_valid[..., 1:]
-    rel = jnp.where(vk[..., None], rel, 0.0)
-    spread_t = jnp.max(jnp.where(vk, jnp.hypot(rel[..., 0], rel[..., 1]), 0.0), axis=-1)
-    spread_r = jnp.max(jnp.where(vk, jnp.abs(rel[..., 2]), 0.0), axis=-1)
     d_prior = chosen_pose - prior
     cols = [
         confidence, quality, chosen_inliers.astype(f), chosen_overlap, chosen_median,
-        accepted.astype(f), reg.multimodal.astype(f),
-        reg.ratio, reg.margin, reg.basin_count.astype(f), reg.yaw_entropy, reg.yaw_peak_width,
-        reg.n_source.astype(f), jnp.broadcast_to(reg.n_target[:, None], best.shape).astype(f),
-        _at(reg.fitness, best), _at(reg.rmse, best), _at(reg.mean_residual, best),
-        _at(reg.iterations, best).astype(f), _at(reg.converged, best).astype(f),
-        jnp.hypot(chosen_pose[..., 0], chosen_pose[..., 1]),
-        jnp.abs(jnp.arctan2(chosen_pose[..., 1], chosen_pose[..., 0])),
+        (chosen_basin == 0).astype(f), accepted.astype(f),
         jnp.hypot(d_prior[..., 0], d_prior[..., 1]), jnp.abs(pose2d.wrap_angle(d_prior[..., 2])),
-        spread_t, spread_r,
     ]  # fmt: skip
-    for k in range(_TOP):
-        cols += [
-            reg.basin_score[..., k], reg.basin_seeds[..., k].astype(f), reg.basin_overlap[..., k],
-            reg.basin_median_residual[..., k], reg.basin_inliers[..., k].astype(f),
-        ]  # fmt: skip
-    for k in range(_TOP - 1):
-        cols += [rel[..., k, 0], rel[..., k, 1], rel[..., k, 2]]
-    out = jnp.stack([jnp.asarray(c, f) for c in cols], axis=-1)
-    return jnp.where(jnp.isfinite(out), out, 0.0)
+    out = jnp.concatenate([kernel, jnp.stack([jnp.asarray(c, f) for c in cols], -1)], -1)
+    return jnp.where(jnp.isfinite(out), out, 0.0), anchor_loc.weak

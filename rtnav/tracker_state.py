@@ -35,7 +35,7 @@ class TrackerState:
     pending_anchor: jax.Array  # int32 anchor of an unconfirmed localisation (-1: none)
     pending_correction: jax.Array  # [B, 3]
     pending_count: jax.Array  # int32 agreeing frames so far
-    self_similar: jax.Array  # [B, K] bool anchors seen with a multimodal registration
+    self_similar: jax.Array  # [B, K] bool anchors seen multimodal or weakly localizable
     recovery_age: jax.Array  # int32 decisions since the row's last recovery registration
     confidence: jax.Array  # relocalisation confidence of the last decision
     decisions: jax.Array  # int32 decisions tracked

@@ -11,12 +11,15 @@ import pytest
 
 from rtnav import odometry as odo
 from rtnav import route_memory as rm
+from rtnav.kernels.localizability import localizability
+from rtnav.kernels.scan_context import descriptor
 from rtnav.kernels.voxel import voxel_downsample
 from rtnav.policies.actions import FORWARD, LEFT, chunk_command
 
 M = 400  # raw scan points per row
 CFG = rm.MemoryConfig(capacity=8)
 VOXEL = jax.jit(lambda p, m: voxel_downsample(p, m, CFG.voxel, CFG.points))
+DESCRIBE = jax.jit(lambda p, m: (localizability(p, m), descriptor(p, m)))
 
 
 def room_points(rng: np.random.Generator) -> np.ndarray:
@@ -105,6 +108,13 @@ def test_straight_drive_anchors_every_metre_with_points(fns, world):
         np.testing.assert_array_equal(np.asarray(mem.mask[:, k]), np.asarray(ref_m))
         np.testing.assert_allclose(np.asarray(mem.points[:, k]), np.asarray(ref_p), atol=1e-6)
         np.testing.assert_allclose(np.asarray(mem.true_pose[:, k]), poses, atol=1e-5)
+        # The registration features' anchor descriptions are stored with the points.
+        loc, ctx = DESCRIBE(ref_p, ref_m)
+        np.testing.assert_allclose(np.asarray(mem.context[:, k]), np.asarray(ctx), atol=1e-6)
+        got_loc, ref_loc = rm.gather_descriptions(mem, jnp.full((2, 1), k))[0], loc
+        np.testing.assert_allclose(
+            np.asarray(got_loc.normalised[:, 0]), np.asarray(ref_loc.normalised), rtol=1e-5
+        )
     assert int(np.asarray(mem.mask[:, 0]).sum(-1).min()) > 100
     assert not np.asarray(mem.mask[:, 5:]).any()
     assert not np.asarray(mem.overflow).any()

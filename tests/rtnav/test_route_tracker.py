@@ -147,8 +147,7 @@ def simulate(fns, scenes, starts, legs, drift=(1.0, 1.0), noise=0.0, max_range=2
              kidnap=None, force_recovery=False, seed=0) -> Run:  # fmt: skip
     """One batch of B round trips; drift = (forward, turn) scale of the odometry's belief."""
     rng = np.random.default_rng(seed)
-    scale = jnp.asarray([drift[0], 1.0, drift[1]], jnp.float32)
-    one = jnp.ones(3, jnp.float32)
+    scale = np.asarray([drift[0], 1.0, drift[1]], np.float32)
     starts = np.asarray(starts, np.float32)
     odom, truth = odo.init_odometry(B), odo.init_odometry(B)
 
@@ -163,8 +162,8 @@ def simulate(fns, scenes, starts, legs, drift=(1.0, 1.0), noise=0.0, max_range=2
 
     def move(kinds, odom, truth):
         k = jnp.asarray(np.maximum(kinds, 0), jnp.int32)
-        on = jnp.asarray(kinds >= 0)[:, None]
-        return fns["step"](odom, k, jnp.where(on, scale, 0.0)), fns["step"](truth, k, on * one)
+        on = (kinds >= 0)[:, None].astype(np.float32)  # rows whose route has ended stand still
+        return fns["step"](odom, k, jnp.asarray(on * scale)), fns["step"](truth, k, jnp.asarray(on))
 
     mem = rm.init_memory(B, MEMORY)
     pts, msk, world = sense()
@@ -186,7 +185,7 @@ def simulate(fns, scenes, starts, legs, drift=(1.0, 1.0), noise=0.0, max_range=2
         pts, msk, world = sense()
         vp, vm = fns["voxel"](pts, msk)
         if force_recovery:
-            state = state.replace(fail_streak=jnp.full((B,), 99, jnp.int32))
+            state = state.replace(fail_streak=jnp.asarray(np.full(B, 99, np.int32)))
         state, est = fns["track"](state, mem, odom, vp, vm)
         ostate, oest = fns["oracle"](mem, jnp.asarray(world), ostate)
         est, oest = jax.tree.map(np.asarray, (est, oest))
@@ -357,6 +356,7 @@ def candidates(pose, quality, accepted=True, valid=True):
         overlap=z + 0.5, median=z + 0.05,
         confidence=z + 0.9, quality=jnp.asarray(quality, jnp.float32),
         accepted=jnp.asarray(np.broadcast_to(accepted, (b,))), multimodal=jnp.zeros(b, bool),
+        weak=jnp.zeros(b, bool),
         ratio=z, features=jnp.zeros((b, 1)),
     )  # fmt: skip
 
