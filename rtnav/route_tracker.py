@@ -25,14 +25,8 @@ from rtnav.odometry import Odometry
 from rtnav.reliability import DEFAULT_GUARD, GuardConfig, HeuristicReliability, ReliabilityModel
 from rtnav.route_estimate import RouteEstimate, TrackOutcome, geometry
 from rtnav.route_memory import RouteMemory
-from rtnav.tracker_candidates import Candidates
 from rtnav.tracker_config import DEFAULT_TRACKER, TrackerConfig
-from rtnav.tracker_features import (
-    CANDIDATE_NAMES,
-    TRACKER_NAMES,
-    decision_names,
-    describe_scan,
-)
+from rtnav.tracker_features import TRACKER_NAMES, decision_names, describe_scan
 from rtnav.tracker_state import TrackerState, merge
 from rtnav.tracker_state import init_tracker as _init
 
@@ -45,61 +39,6 @@ def init_tracker(
 ) -> TrackerState:
     """Tracker state at the Return start (current = the last anchor, no yaw snap)."""
     return _init(memory, odom.pose, rows, config)
-
-
-def _empty(b: int, c: int) -> Candidates:
-    z = jnp.zeros((b, c), jnp.float32)
-    f = jnp.zeros((b, c), bool)
-    return Candidates(
-        index=jnp.full((b, c), -1, jnp.int32), valid=f, pose=jnp.zeros((b, c, 3)),
-        prior=jnp.zeros((b, c, 3)), inliers=jnp.zeros((b, c), jnp.int32), overlap=z, median=z,
-        confidence=z, quality=z, accepted=f, multimodal=f, weak=f, ratio=z,
-        features=jnp.zeros((b, c, len(CANDIDATE_NAMES)), jnp.float32),
-    )  # fmt: skip
-
-
-def _recovery(state, memory, robot, scan, scan_mask, described, recovering, config):
-    """Wide registration of up to R recovering rows. Returns (Candidates [B, C_r], in_call [B])."""
-    b = scan.shape[0]
-    r, c = config.recovery_rows(b), config.recovery_window
-
-    def run(_):
-        priority = jnp.where(recovering, state.recovery_age + 1, 0)
-        _, rows = jax.lax.top_k(priority, r)
-        sel = recovering[rows]
-        sub = jax.tree.map(lambda a: a[rows], memory)
-        idx = cand.recovery_index(state.current[rows], config)
-        prior = cand.priors(sub, idx, robot[rows])
-        got = cand.register(
-            scan[rows], scan_mask[rows], jax.tree.map(lambda a: a[rows], described), sub, idx,
-            robot[rows],
-            cand.recovery_seeds(prior, config), config.min_confidence_recovery, config,
-        )  # fmt: skip
-        keep = sel[:, None]
-        got = got.replace(
-            valid=got.valid & keep, accepted=got.accepted & keep,
-            multimodal=got.multimodal & keep, weak=got.weak & keep,
-        )  # fmt: skip
-        full = jax.tree.map(lambda e, g: e.at[rows].set(g), _empty(b, c), got)
-        return full, jnp.zeros((b,), bool).at[rows].set(sel)
-
-    def skip(_):
-        return _empty(b, c), jnp.zeros((b,), bool)
-
-    return jax.lax.cond(jnp.any(recovering), run, skip, None)
-
-
-def _pick(use: jax.Array, a: Candidates, b: Candidates) -> Candidates:
-    return jax.tree.map(
-        lambda x, y: jnp.where(use.reshape((-1,) + (1,) * (x.ndim - 1)), x, y), a, b
-    )
-
-
-def _mark(similar: jax.Array, c: Candidates) -> jax.Array:
-    """self_similar [B, K] with the anchors of multimodal or weakly localizable candidates set."""
-    k = similar.shape[1]
-    hit = (c.index[..., None] == jnp.arange(k)) & (c.multimodal | c.weak)[..., None]
-    return similar | jnp.any(hit, axis=1)
 
 
 def track(
@@ -140,7 +79,7 @@ def track(
         scan_pts, scan_mask, described, memory, t_idx, robot, cand.tracking_seeds(t_prior, config),
         config.min_confidence, config,
     )  # fmt: skip
-    rec, in_rec = _recovery(
+    rec, in_rec = cand.register_recovery(
         state, memory, robot, scan_pts, scan_mask, described, recovering, config
     )
     # The current anchor keeps the pair unless another is clearly better (jump_ratio).
@@ -149,8 +88,8 @@ def track(
     use_rec = in_rec & jnp.any(rec.accepted, axis=1)
     nxt = cand.select(rec, best + 1)
     nxt = nxt.replace(valid=nxt.valid & (best + 1 < rec.index.shape[1]))
-    h = _pick(use_rec, cand.select(rec, best), cand.select(trk, jnp.zeros((b,), jnp.int32)))
-    n = _pick(use_rec, nxt, cand.select(trk, jnp.ones((b,), jnp.int32)))
+    h = cand.pick(use_rec, cand.select(rec, best), cand.select(trk, jnp.zeros((b,), jnp.int32)))
+    n = cand.pick(use_rec, nxt, cand.select(trk, jnp.ones((b,), jnp.int32)))
     h_index = jnp.where(use_rec, h.index, state.current)
 
     # 3. Closure and the localisation it gives.
@@ -160,7 +99,7 @@ def track(
     use_n = clo.use_n
     measured = jnp.where(use_n[:, None], clo.pose_n, clo.pose_h)
     src_pose = jnp.where(use_n[:, None], n_pose, h_pose)
-    used = _pick(use_n, n, h)
+    used = cand.pick(use_n, n, h)
     ambiguous = used.multimodal & clo.ok
 
     prop = tracker_rules.localise(
@@ -193,7 +132,7 @@ def track(
     )
     votes = tracker_rules.push_front(state.votes, passed)
     vote_count = jnp.minimum(state.vote_count + 1, votes.shape[1])
-    similar_all = _mark(_mark(state.self_similar, trk), rec)
+    similar_all = cand.mark_similar(cand.mark_similar(state.self_similar, trk), rec)
     similar = route_memory.take(similar_all, h_index) | route_memory.take(
         similar_all, jnp.maximum(h_index - 1, 0)
     )

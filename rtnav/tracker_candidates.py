@@ -6,6 +6,9 @@ prior = inv(robot) o anchor_pose. Per candidate the tracker uses one basin: the 
 when the registration is high-confidence multimodal, the near-tie basin (score >= the
 multimodal ratio x best) closest to the prior, so a repeated structure cannot pull the state
 to the strongest single-frame match.
+
+Tracking registers current and next with `tracking_seeds`; `register_recovery` registers the
+recovery window of a bounded number of rows with `recovery_seeds`.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from rtnav import route_memory
 from rtnav.kernels import icp, pose2d
 from rtnav.route_memory import RouteMemory
 from rtnav.tracker_config import TrackerConfig
-from rtnav.tracker_features import ScanDescription, candidate_block
+from rtnav.tracker_features import CANDIDATE_NAMES, ScanDescription, candidate_block
 
 
 @struct.dataclass
@@ -165,7 +168,64 @@ def select(c: Candidates, position: jax.Array) -> Candidates:
     return jax.tree.map(at, c)
 
 
-def empty_like(c: Candidates) -> Candidates:
-    """A candidate set of the same shapes with nothing registered."""
-    out = jax.tree.map(jnp.zeros_like, c)
-    return out.replace(index=jnp.full_like(c.index, -1))
+def empty(b: int, c: int) -> Candidates:
+    """[b, c] candidates with nothing registered."""
+    z = jnp.zeros((b, c), jnp.float32)
+    f = jnp.zeros((b, c), bool)
+    return Candidates(
+        index=jnp.full((b, c), -1, jnp.int32), valid=f, pose=jnp.zeros((b, c, 3)),
+        prior=jnp.zeros((b, c, 3)), inliers=jnp.zeros((b, c), jnp.int32), overlap=z, median=z,
+        confidence=z, quality=z, accepted=f, multimodal=f, weak=f, ratio=z,
+        features=jnp.zeros((b, c, len(CANDIDATE_NAMES)), jnp.float32),
+    )  # fmt: skip
+
+
+def register_recovery(state, memory, robot, scan, scan_mask, described, recovering, config):
+    """Wide registration of up to R = config.recovery_rows(B) rows of recovering [B] bool
+    (longest since their last one first): the recovery window with `recovery_seeds`.
+
+    state: TrackerState; robot [B, 3] believed poses; scan, scan_mask, described: the rows'
+    scan. Returns (Candidates [B, C_r], empty on rows not registered; in_call [B] bool).
+    Skipped entirely (lax.cond) when no row recovers.
+    """
+    b = scan.shape[0]
+    r, c = config.recovery_rows(b), config.recovery_window
+
+    def run(_):
+        priority = jnp.where(recovering, state.recovery_age + 1, 0)
+        _, rows = jax.lax.top_k(priority, r)
+        sel = recovering[rows]
+        sub = jax.tree.map(lambda a: a[rows], memory)
+        idx = recovery_index(state.current[rows], config)
+        prior = priors(sub, idx, robot[rows])
+        got = register(
+            scan[rows], scan_mask[rows], jax.tree.map(lambda a: a[rows], described), sub, idx,
+            robot[rows],
+            recovery_seeds(prior, config), config.min_confidence_recovery, config,
+        )  # fmt: skip
+        keep = sel[:, None]
+        got = got.replace(
+            valid=got.valid & keep, accepted=got.accepted & keep,
+            multimodal=got.multimodal & keep, weak=got.weak & keep,
+        )  # fmt: skip
+        full = jax.tree.map(lambda e, g: e.at[rows].set(g), empty(b, c), got)
+        return full, jnp.zeros((b,), bool).at[rows].set(sel)
+
+    def skip(_):
+        return empty(b, c), jnp.zeros((b,), bool)
+
+    return jax.lax.cond(jnp.any(recovering), run, skip, None)
+
+
+def pick(use: jax.Array, a: Candidates, b: Candidates) -> Candidates:
+    """a on rows use [B] bool, b elsewhere."""
+    return jax.tree.map(
+        lambda x, y: jnp.where(use.reshape((-1,) + (1,) * (x.ndim - 1)), x, y), a, b
+    )
+
+
+def mark_similar(similar: jax.Array, c: Candidates) -> jax.Array:
+    """self_similar [B, K] with the anchors of multimodal or weakly localizable candidates set."""
+    k = similar.shape[1]
+    hit = (c.index[..., None] == jnp.arange(k)) & (c.multimodal | c.weak)[..., None]
+    return similar | jnp.any(hit, axis=1)
