@@ -260,10 +260,13 @@ def run(
         + engine.protocol.chunks(engine.protocol.return_budget_s)
     )
     bar = progress_factory(total=len(todo) * per_batch) if progress_factory else None
-    for i in todo:
+    for k, i in enumerate(todo):
         eps, steps = run_batch(
             engine, batches[i], scenes, configs, i, progress=bar.update if bar else None
         )
         out.commit_batch(i, eps, steps, {"episodes": len(batches[i])})
+        if bar:  # legs that end early leave part of the batch's chunk allowance unused
+            bar.n = (k + 1) * per_batch
+            bar.refresh()
     if bar:
         bar.close()
