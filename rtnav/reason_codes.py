@@ -1,7 +1,8 @@
 """Reason codes: one stable integer per decision outcome, so per-step logs store ints.
 
 Codes are grouped by the emitting component in blocks of 100 (parser 10-19, hint 1xx, arbiter
-2xx, terminal verifier 3xx, stuck recovery 4xx, geometry-only follower 5xx). Integers are part
+2xx, terminal verifier 3xx, stuck recovery 4xx, geometry-only follower 5xx, route-state
+tracker 6xx, reliability guard 7xx). Integers are part
 of the on-disk log format: never renumber a code, only append new ones.
 """
 
@@ -69,6 +70,27 @@ class Reason(IntEnum):
     FOLLOW_ARRIVED = 503  # last breadcrumb reached: STOP requested (the verifier decides)
     FOLLOW_NO_ROUTE = 504  # no valid breadcrumb: STOP requested
 
+    # Route-state tracker outcome per decision (rtnav.route_estimate.TrackOutcome).
+    TRACK_INACTIVE = 600  # row not tracked (no memory, not in Return)
+    TRACK_LOCALISED = 601  # consistent registration: belief corrected, route state kept
+    TRACK_PROMOTED = 602  # next anchor promoted to current
+    TRACK_PROMOTION_GUARD_BLOCKED = 603  # votes passed, reliability guard refused
+    TRACK_JUMPED = 604  # confirmed relocalisation to another anchor of the recovery window
+    TRACK_JUMP_GUARD_BLOCKED = 605  # confirmed relocalisation, reliability guard refused
+    TRACK_PENDING = 606  # disagrees with the belief: kept, awaiting confirmation
+    TRACK_CLOSURE_FAILED = 607  # current and next disagree and neither dominates
+    TRACK_REJECTED = 608  # no candidate passed the rejection rules: odometry only
+    TRACK_ORACLE = 609  # oracle estimate from simulator pose
+
+    # Reliability guard (rtnav.reliability.GuardReason).
+    GUARD_TRUSTED = 700
+    GUARD_BLOCKED_POSE = 701
+    GUARD_BLOCKED_BEARING = 702
+    GUARD_BLOCKED_DISTANCE = 703
+    GUARD_NO_GATE = 704
+    GUARD_FAILED_OPEN = 705
+    GUARD_PER_COMPONENT = 706
+
 
 FAMILIES: dict[str, tuple[int, int]] = {
     "parser": (10, 100),
@@ -77,6 +99,8 @@ FAMILIES: dict[str, tuple[int, int]] = {
     "verifier": (300, 400),
     "stuck": (400, 500),
     "follower": (500, 600),
+    "track": (600, 700),
+    "guard": (700, 800),
 }
 """Half-open integer ranges [lo, hi) of each emitting component's codes."""
 

@@ -43,6 +43,8 @@ def family_prefix(family: str) -> str:
         "arbiter": "ARB_",
         "verifier": "VER_",
         "stuck": "STUCK_",
+        "track": "TRACK_",
+        "guard": "GUARD_",
         "follower": "FOLLOW_",
     }[family]
 
@@ -54,3 +56,13 @@ def test_unknown_codes_and_families_raise():
         family_of(-3)
     with pytest.raises(ValueError, match="unknown reason family"):
         codes_of("planner")
+
+
+def test_tracker_and_guard_codes_mirror_their_enums():
+    from rtnav.reason_codes import Reason
+    from rtnav.reliability import GuardReason
+    from rtnav.route_estimate import TrackOutcome
+
+    for enum, prefix in ((TrackOutcome, "TRACK_"), (GuardReason, "GUARD_")):
+        for member in enum:
+            assert int(Reason[prefix + member.name]) == int(member)
