@@ -31,3 +31,26 @@ def episode_pool(
         episodes += scene_episodes(scene, n, seed, first_id=2 * len(episodes))
         k += 1
     return episodes, scenes
+
+
+def episodes_from_file(
+    path, family: str, convention: str = "habitat"
+) -> tuple[list[Episode], dict[int, Scene]]:
+    """The Outbound episodes of a VLN-CE file (even ids; odd ids are reverse episodes, which
+    the runner derives itself) and their procedural scenes. Every episode must belong to
+    `family`, the run's scene family."""
+    from rtnav.envs.vlnce import read_vlnce
+
+    if family not in FAMILIES:
+        raise ValueError(f"unknown scene family {family!r}; choose from {', '.join(FAMILIES)}")
+    episodes = [e for e in read_vlnce(path, convention=convention) if e.episode_id % 2 == 0]
+    if not episodes:
+        raise ValueError(f"{path}: no Outbound (even-id) episodes")
+    for e in episodes:
+        if e.family != family:
+            raise ValueError(
+                f"{path}: episode {e.episode_id} is in scene family {e.family!r}, "
+                f"not the run's {family!r}"
+            )
+    scenes = {e.scene_seed: make_scene(family, e.scene_seed) for e in episodes}
+    return episodes, scenes

@@ -32,6 +32,10 @@ def eval_command(
     batch_episodes: int = typer.Option(
         None, help="episodes per batch; each finished batch is saved [default: 16]"
     ),
+    episodes_file: Path = typer.Option(
+        None, help="VLN-CE episode file to evaluate instead of the procedural pool"
+    ),
+    convention: str = typer.Option("habitat", help="coordinate convention of --episodes-file"),
     config: Path = typer.Option(None, help="TOML file of settings (see rtnav.settings)"),
     out: Path = typer.Option(Path("runs/eval"), help="run directory"),
     resume: bool = typer.Option(False, help="continue the run in --out, skipping saved batches"),
@@ -43,7 +47,7 @@ def eval_command(
 
     from rtnav import settings as settings_mod
     from rtnav.configurations import resolve
-    from rtnav.episode_pool import episode_pool
+    from rtnav.episode_pool import episode_pool, episodes_from_file
     from rtnav.report import arbiter_table, format_table, table_one
     from rtnav.results import RunDir, read_tables, write_json
     from rtnav.runner import run
@@ -57,8 +61,14 @@ def eval_command(
 
         s = replace(s, runner=replace(s.runner, batch_episodes=batch_episodes))
     chosen = resolve(list(s.configurations))
-    pool, scenes = episode_pool(s.family, s.episodes, s.seed)  # validates before writing
-    run_dir = RunDir(out, s.to_dict(), resume)
+    if episodes_file is not None:  # validated before anything is written
+        pool, scenes = episodes_from_file(episodes_file, s.family, convention)
+    else:
+        pool, scenes = episode_pool(s.family, s.episodes, s.seed)
+    resolved = s.to_dict()
+    if episodes_file is not None:
+        resolved["episodes_file"] = {"path": str(episodes_file), "convention": convention}
+    run_dir = RunDir(out, resolved, resume)
     engine = settings_mod.make_engine(s, make_policy(s.policy))
     typer.echo(
         f"{len(pool)} episodes x {len(chosen)} configurations, policy {s.policy}"

@@ -37,3 +37,14 @@ def test_make_then_check_and_bad_inputs(tmp_path):
 
     unknown = _rtnav("episodes", "make", str(tmp_path / "x.json"), "--family", "castle")
     assert unknown.returncode == 2 and not (tmp_path / "x.json").exists()
+
+
+def test_eval_rejects_an_episodes_file_of_another_family(tmp_path):
+    f = tmp_path / "aliased.json"
+    assert _rtnav("episodes", "make", str(f), "--count", "1", "--family", "aliased").returncode == 0
+    out = tmp_path / "run"
+    proc = _rtnav("eval", "--episodes-file", str(f), "--family", "office", "--out", str(out))
+    assert proc.returncode == 2
+    last = proc.stderr.strip().splitlines()[-1]
+    assert "scene family 'aliased'" in last and "'office'" in last
+    assert not out.exists() or not (out / "manifest.json").exists()
