@@ -90,12 +90,14 @@ class SearchConfig:
     processes (SurrogateParams() defaults: drift rate, four hazards, missed-stop chance) and
     sets the unselected one-way level; route_difficulty_spread sets how much the cohort's
     selection raises Outbound above it; return_difficulty sets Return | Outbound. The box
-    comes from a pilot exploration on another pool (seed 0, 16 episodes): inside it the three
-    rates cross their targets. hint_compliance is never fitted (hints are predictions).
+    comes from pilot runs: an exploration on another pool (seed 0, 16 episodes), and a first
+    search (seed 1, 48 episodes) in a box of spreads 1.5-5.0 in which the cohort's Outbound
+    stayed at 0.98 (above the band) for every spread >= 3.25, hence the lower spread range.
+    hint_compliance is never fitted (hints are predictions).
     """
 
-    error_scale: tuple[float, float] = (2.0, 16.0)  # x the hand-chosen errors, log axis
-    route_difficulty_spread: tuple[float, float] = (1.5, 5.0)  # linear axis
+    error_scale: tuple[float, float] = (1.0, 8.0)  # x the hand-chosen errors, log axis
+    route_difficulty_spread: tuple[float, float] = (1.0, 3.5)  # linear axis
     return_difficulty: tuple[float, float] = (2.0, 12.0)  # log axis
     shrink: float = 0.5  # range factor after a round without improvement
 
