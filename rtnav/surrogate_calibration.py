@@ -9,8 +9,9 @@ Each evaluation runs the real batched runner (kinematic body, language-only conf
 twice: the cohort's round trips give Outbound success and, from the continuous round trip,
 Return | Outbound; the reverse episodes run as Outbound legs from their own start (no
 preceding Outbound, no memory, the Return leg's time budget) give the standalone one-way
-rate. Each of the two Engines compiles once: the candidate parameters enter the surrogate's
-per-row state at `init`, so the compiled blocks serve every evaluation.
+rate. Two blocks compile in all (an Outbound and a Return block; the one-way legs reuse
+the Return block, whose budget they share), and the candidate parameters enter the
+surrogate's per-row state at `init`, so the compiled blocks serve every evaluation.
 
 The cohort. The paper's M50 was selected from 264 candidates for historical Outbound
 reliability, while the reverse routes were not selected (its unselected pilot pool succeeded
