@@ -127,7 +127,8 @@ def _run_leg(engine: Engine, world, spec, rc, ro, key, n_online, leg, progress) 
     logs: list[dict] = []
     timings: list[float] = []
     t = 0
-    while t < max_chunks and bool(running(ro)):
+    # At least one block, so a leg in which no row takes part still yields (empty) logs.
+    while t == 0 or (t < max_chunks and bool(running(ro))):
         tic = time.perf_counter()
         ro, log = block(world, spec, rc, ro, key, jax.device_put(jnp.int32(t), dev))
         jax.block_until_ready(ro.status.active)

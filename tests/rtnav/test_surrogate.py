@@ -436,10 +436,10 @@ def test_actions_are_always_valid(policy, drive):
 # ----------------------------------------------------------------------------- parameters
 
 
-def test_shipped_params_record_loads_and_is_marked_uncalibrated():
+def test_shipped_params_record_loads_and_says_how_it_was_calibrated():
     record = json.loads(DEFAULT_PARAMS_PATH.read_text())
-    assert record["calibrated"] is False and "surrogate" in record["model"]
-    assert "hand-chosen" in json.dumps(record["provenance"])
+    assert record["calibrated"] is True and "surrogate" in record["model"]
+    assert "targets_vs_measured" in json.dumps(record["provenance"])
     params = SurrogateParams.load()
     assert params.to_dict() == record["params"]
     assert 6 <= len(SurrogateParams.names()) <= 10
