@@ -74,6 +74,27 @@ class WorldSpec:
     mj_model: mujoco.MjModel
 
 
+def shared_statics(model: mjx.Model, pad_to: int) -> mjx.Model:
+    """The model with the scene geoms' host-side (numpy) fields made scene-independent.
+
+    mjx keeps a few per-geom fields as numpy arrays, which jax.jit treats as static: built from
+    row 0's scene, they would differ between batches and retrace (and recompile) every leg
+    block for every batch. None of them changes what a box row computes: `geom_sameframe` is
+    not read by mjx's kinematics, and the hfield bounding radius is read only for height-field
+    pairs (a scene has none). They are set to the generic values (no shared frame, zero radius)
+    for geoms 0..pad_to-1, so every batch of a run shares one compiled step.
+    """
+    sameframe = np.array(model.geom_sameframe, copy=True)
+    sameframe[:pad_to] = int(mujoco.mjtSameFrame.mjSAMEFRAME_NONE)
+    model = model.replace(geom_sameframe=sameframe)
+    impl = getattr(model, "_impl", None)
+    if impl is not None and isinstance(getattr(impl, "geom_rbound_hfield", None), np.ndarray):
+        radius = np.array(impl.geom_rbound_hfield, copy=True)
+        radius[:pad_to] = 0.0
+        model = model.replace(_impl=impl.replace(geom_rbound_hfield=radius))
+    return model
+
+
 def padded_geom_count(scenes: Sequence[Scene]) -> int:
     """The geom count shared by a batch: the largest family capacity among its scenes."""
     from rtnav.envs.scenes import max_boxes
@@ -96,7 +117,7 @@ def build_world(
     body_xml, option_xml, tail_xml = body.mjcf_parts()
     xml = scene_mjcf(scenes[0], pad_to, body_xml, option_xml, tail_xml, name="rtnav_world")
     mj_model = mujoco.MjModel.from_xml_string(xml)
-    model = mjx.put_model(mj_model, impl=impl)
+    model = shared_statics(mjx.put_model(mj_model, impl=impl), pad_to)
     base_id = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_BODY, body.base_body_name())
     if base_id < 0:
         raise ValueError(f"body {body.name!r} has no MJCF body named {body.base_body_name()!r}")

@@ -144,3 +144,38 @@ def test_procedural_families_in_one_batch_match_reference(scan_fn, quiet_body, b
         valid = np.asarray(out.mask[i])
         np.testing.assert_array_equal(valid, ref > 0)
         assert np.max(np.abs(np.asarray(out.ranges[i])[valid] - ref[valid])) <= 1e-3
+
+
+def _static_leaves(tree, path="model"):
+    """(path, numpy array) of every host-side field of an mjx.Model (jit treats them as static)."""
+    import dataclasses
+
+    if dataclasses.is_dataclass(tree):
+        for f in dataclasses.fields(tree):
+            yield from _static_leaves(getattr(tree, f.name), f"{path}.{f.name}")
+    elif isinstance(tree, np.ndarray):
+        yield path, tree
+
+
+def test_batches_of_other_scenes_share_one_compiled_scan(room_scenes, quiet_body, body_fns):
+    """Worlds of different scenes (a new batch of a run) have identical static model fields,
+    so a jitted scan traces once for both; the second batch's ranges still match the NumPy
+    reference (the shared statics change nothing a box scene computes)."""
+    a, _ = build_world(room_scenes[:2], quiet_body, pad_to=PAD)
+    b, _ = build_world(room_scenes[2:], quiet_body, pad_to=PAD)
+    sa, sb = dict(_static_leaves(a.model)), dict(_static_leaves(b.model))
+    assert sa.keys() == sb.keys()
+    differ = [k for k in sa if not np.array_equal(sa[k], sb[k])]
+    assert differ == []
+    fn = jax.jit(lambda w, st, k: lidar.scan(w, quiet_body, st, k, QUIET))
+    init, _ = body_fns
+    rng = np.random.default_rng(3)
+    for world, scenes in ((a, room_scenes[:2]), (b, room_scenes[2:])):
+        poses = np.concatenate([free_poses(s, 1, rng) for s in scenes])
+        state = init(world, jnp.asarray(poses), jax.random.PRNGKey(1))
+        got = np.asarray(fn(world, state, jax.random.PRNGKey(2)).ranges)
+        for i, scene in enumerate(scenes):
+            want = reference_scan(scene, poses[i], QUIET, quiet_body.config.base_height)
+            hit = want > 0
+            np.testing.assert_allclose(got[i][hit], want[hit], atol=2e-3)
+    assert fn._cache_size() == 1
