@@ -96,6 +96,16 @@ UNDEFINED_TRACKER = (
 are the temporal window statistics."""
 
 
+def history_columns(config: TrackerConfig = DEFAULT_TRACKER) -> tuple[str, ...]:
+    """The decision columns a one-shot attempt leaves NaN: `UNDEFINED_TRACKER` and the temporal
+    windows (everything after the tracker columns). A reliability model trained without them
+    (`rtnav reliability train --exclude single-frame`) sees the same inputs in simulation and
+    on a log."""
+    names = decision_names(config)
+    defined = 2 * len(CANDIDATE_NAMES) + len(PAIR_NAMES) + len(TRACKER_NAMES)
+    return tuple(UNDEFINED_TRACKER) + names[defined:]
+
+
 def feature_names(config: TrackerConfig = DEFAULT_TRACKER) -> tuple[str, ...]:
     """Columns of `ReplayResult.features`: the tracker's decision columns, then ATTEMPT_NAMES."""
     return decision_names(config) + ATTEMPT_NAMES

@@ -72,6 +72,8 @@ def evaluate_run(
             f"({resolved.get('rows_path')}); its held-out split cannot be rebuilt from them"
         )
     config = TrainConfig.from_dict(resolved["train"])
+    if config.exclude_columns:
+        rows = rows.without_columns(config.exclude_columns)
     test = held_out_mask(rows, config)
     if not test.any():
         raise ValueError(

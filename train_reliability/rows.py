@@ -23,7 +23,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -70,6 +70,24 @@ class Rows:
             schema=self.schema,
             **{k: getattr(self, k)[index] for k in _ARRAY_FIELDS},
         )
+
+    def without_columns(self, names: tuple[str, ...]) -> Rows:
+        """The rows with feature columns `names` left out (the schema keeps the rest, in
+        order); a name the schema lacks is a ValueError."""
+        names = tuple(names)
+        unknown = [n for n in names if n not in set(self.schema.names)]
+        if unknown:
+            raise ValueError(
+                f"{len(unknown)} excluded column(s) are not in the rows' schema, e.g. {unknown[:5]}"
+            )
+        drop = set(names)
+        keep = [i for i, n in enumerate(self.schema.names) if n not in drop]
+        if not keep:
+            raise ValueError("every feature column is excluded: nothing left to train on")
+        schema = FeatureSchema(
+            names=tuple(self.schema.names[i] for i in keep), version=self.schema.version
+        )
+        return replace(self, schema=schema, features=self.features[:, keep])
 
     def scene_keys(self) -> np.ndarray:
         """[N] str `family/scene_seed`: the grouping unit of every split."""

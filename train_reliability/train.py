@@ -54,9 +54,14 @@ class TrainConfig:
     test_families: tuple[str, ...] = ()  # scene families held out entirely
     test_scene_fraction: float = 0.2  # scenes of the other families held out (0: none)
     seed: int = 0
+    exclude_columns: tuple[str, ...] = ()
+    """Feature columns left out of the model (its schema is the rest): e.g. the columns a
+    one-shot registration cannot define (`rtnav.log_replay.history_columns`), for a model
+    scored where the tracker's history does not exist."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "test_families", tuple(self.test_families))
+        object.__setattr__(self, "exclude_columns", tuple(str(c) for c in self.exclude_columns))
         if self.calibration_folds < 2:
             raise ValueError(f"calibration_folds must be >= 2, got {self.calibration_folds}")
         if not 0.0 <= self.test_scene_fraction < 1.0:
@@ -67,6 +72,7 @@ class TrainConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["test_families"] = list(self.test_families)
+        d["exclude_columns"] = list(self.exclude_columns)
         return d
 
     @classmethod
@@ -154,6 +160,9 @@ def train(
     """Held-out split, cross-fitted Platt, final MLP, threshold rule (module docstring)."""
     config = config or default_config()
     say = progress or (lambda _msg: None)
+    fingerprint = rows_fingerprint(rows)  # of the rows as given: `eval` checks it
+    if config.exclude_columns:
+        rows = rows.without_columns(config.exclude_columns)
     test = held_out_mask(rows, config)
     tr = rows.take(~test)
     groups = tr.scene_keys()
@@ -181,7 +190,7 @@ def train(
     report = {
         "rows": {
             "total": len(rows), "train": len(tr), "test": int(test.sum()),
-            "fingerprint": rows_fingerprint(rows), "train_scenes": int(len(np.unique(groups))),
+            "fingerprint": fingerprint, "train_scenes": int(len(np.unique(groups))),
             "train_episodes": int(len(np.unique(tr.episode_id))),
             "test_scenes": sorted(np.unique(rows.scene_keys()[test]).tolist()),
         },

@@ -106,6 +106,12 @@ def train_command(
     max_epochs: int = typer.Option(None, help="epoch cap (early stopping decides) [default: 60]"),
     batch_size: int = typer.Option(None, help="minibatch rows [default: 2048]"),
     learning_rate: float = typer.Option(None, help="AdamW learning rate [default: 0.001]"),
+    exclude: str = typer.Option(
+        None,
+        help="feature columns left out of the model, comma-separated; 'single-frame': the "
+        "columns that need the tracker's history (for scoring one-shot registrations, e.g. "
+        "`rtnav logs replay`)",
+    ),
     overwrite: bool = typer.Option(False, help="replace an existing checkpoint in --out"),
 ) -> None:
     """The command's help text is TRAIN_HELP."""
@@ -121,6 +127,7 @@ def train_command(
         "mlp.max_epochs": max_epochs,
         "mlp.batch_size": batch_size,
         "mlp.learning_rate": learning_rate,
+        "exclude_columns": _excluded(exclude),
     }
     cfg = load_config(config, overrides)
     result = train_from_file(rows, out, cfg, progress=_say, overwrite=overwrite)
@@ -136,6 +143,21 @@ def train_command(
             f"  {h}: out-of-fold AUROC {m['auroc']:.3f} ECE {m['ece']:.3f}; "
             f"rule threshold {'none' if t is None else f'{t:.2f}'}"
         )
+
+
+def _excluded(spec: str | None) -> list[str] | None:
+    """--exclude: names, with 'single-frame' expanded to log_replay.history_columns()."""
+    if spec is None:
+        return None
+    out: list[str] = []
+    for name in _csv(spec):
+        if name == "single-frame":
+            from rtnav.log_replay import history_columns
+
+            out += [c for c in history_columns() if c not in out]
+        elif name not in out:
+            out.append(name)
+    return out
 
 
 @app.command("eval", help=_one_line(EVAL_HELP))

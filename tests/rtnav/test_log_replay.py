@@ -251,3 +251,16 @@ def test_nearest_window_replay_relocalises_and_targets_a_neighbour(exact, sim_lo
     assert np.isin(step, [-1, 0, 1]).all()
     ends = (near.chosen == 0) | (near.chosen == len(near.anchor_scan) - 1)
     assert (step[~ends] != 0).all()
+
+
+def test_history_columns_are_exactly_the_undefined_ones(exact):
+    """history_columns() names the decision columns a replayed attempt leaves NaN, and only
+    those (so a model trained without them sees fully defined inputs on a log)."""
+    from rtnav.log_replay import history_columns
+
+    names = list(exact.feature_names)
+    hist = set(history_columns())
+    nan_cols = {n for i, n in enumerate(names) if np.isnan(exact.features[:, i]).all()}
+    assert nan_cols == hist
+    defined = [i for i, n in enumerate(names) if n not in hist]
+    assert np.isfinite(exact.features[:, defined]).all()

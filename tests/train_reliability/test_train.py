@@ -76,3 +76,23 @@ def test_config_from_toml_and_overrides(tmp_path):
         load_config(None, {"sed": 1})
     with pytest.raises(ValueError, match="calibration_folds"):
         load_config(None, {"calibration_folds": 1})
+
+
+def test_excluded_columns_are_left_out_of_the_model(small_rows, small_config):
+    """A model trained without some columns has a schema without them and scores that do not
+    depend on them (any values, NaN included); an unknown column is refused."""
+    from dataclasses import replace
+
+    drop = small_rows.schema.names[-3:]
+    result = train(small_rows, replace(small_config, exclude_columns=drop))
+    names = result.model.schema.names
+    assert set(drop).isdisjoint(names) and len(names) == len(small_rows.schema.names) - 3
+    te = small_rows.take(result.test)
+    r = np.asarray(result.model.score(te.features, te.schema.names))
+    scrambled = te.features.copy()
+    scrambled[:, -3:] = np.random.default_rng(0).normal(50.0, 30.0, size=(len(te), 3))
+    scrambled[::2, -1] = np.nan
+    np.testing.assert_array_equal(r, np.asarray(result.model.score(scrambled, te.schema.names)))
+    assert auroc(1 - r[:, 0], te.bad[:, 0]) > 0.6  # still learns from the rest (chance: 0.5)
+    with pytest.raises(ValueError, match="not in the rows' schema"):
+        train(small_rows, replace(small_config, exclude_columns=("no_such_column",)))
