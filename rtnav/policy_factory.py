@@ -18,16 +18,23 @@ def make_policy(name: str, settings: EvalSettings | None = None):
 
         return OracleExpert()
     if name == "remote":
-        if settings is None:
-            raise ValueError("policy 'remote' needs settings (servers, protocol)")
-        from rtnav.policies.remote.pool import PoolConfig
-        from rtnav.policies.remote.remote_policy import RemoteConfig, RemotePolicy
+        from rtnav.policies.remote.remote_policy import RemotePolicy
 
-        r = settings.remote
-        pool = PoolConfig(request_timeout_s=r.request_timeout_s, max_attempts=r.max_attempts)
-        config = RemoteConfig(servers=r.servers, protocol=r.protocol, pool=pool, needs_rgb=r.rgb)
-        return RemotePolicy(config)
+        return RemotePolicy(remote_config(settings))
     raise ValueError(f"unknown policy {name!r} (known: surrogate, oracle_expert, remote)")
+
+
+def remote_config(settings: EvalSettings | None):
+    """The RemoteConfig of settings.remote, validated (endpoints, protocol) without connecting:
+    `rtnav eval` calls it before building the episode pool so a bad endpoint fails at once."""
+    if settings is None:
+        raise ValueError("policy 'remote' needs settings (servers, protocol)")
+    from rtnav.policies.remote.pool import PoolConfig
+    from rtnav.policies.remote.remote_policy import RemoteConfig
+
+    r = settings.remote
+    pool = PoolConfig(request_timeout_s=r.request_timeout_s, max_attempts=r.max_attempts)
+    return RemoteConfig(servers=r.servers, protocol=r.protocol, pool=pool, needs_rgb=r.rgb)
 
 
 def frame_provider(policy):

@@ -97,7 +97,7 @@ def eval_command(
     from rtnav.cohort import selected_pool
     from rtnav.configurations import resolve
     from rtnav.episode_pool import episode_pool, episodes_from_file
-    from rtnav.policy_factory import frame_provider, make_policy
+    from rtnav.policy_factory import frame_provider, make_policy, remote_config
     from rtnav.report import arbiter_table, format_table, table_one
     from rtnav.results import RunDir, write_json
     from rtnav.runner import run
@@ -120,6 +120,8 @@ def eval_command(
 
         s = replace(s, runner=replace(s.runner, batch_episodes=batch_episodes))
     chosen = resolve(list(s.configurations))
+    if s.policy == "remote":
+        remote_config(s)  # bad endpoints fail here, before the episode pool is built
     if episodes_file is not None:  # validated before anything is written
         pool, scenes = episodes_from_file(episodes_file, s.family, convention)
     elif s.cohort == "selected":
