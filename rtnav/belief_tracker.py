@@ -81,13 +81,7 @@ def _register_recovery(state, memory, index, prior, scan, scan_mask, described, 
             index[rows], jnp.zeros((r, 3)), cand.recovery_seeds(prior[rows], config),
             config.min_confidence_recovery, config, prior=prior[rows],
         )  # fmt: skip
-        keep = sel[:, None]
-        got = got.replace(
-            valid=got.valid & keep, accepted=got.accepted & keep,
-            multimodal=got.multimodal & keep, weak=got.weak & keep,
-        )  # fmt: skip
-        full = jax.tree.map(lambda e, g: e.at[rows].set(g), cand.empty(b, w), got)
-        return full, jnp.zeros((b,), bool).at[rows].set(sel)
+        return cand.scatter_rows(got, rows, sel, b)
 
     def skip(_):
         return cand.empty(b, w), jnp.zeros((b,), bool)

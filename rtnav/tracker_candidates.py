@@ -184,6 +184,20 @@ def empty(b: int, c: int) -> Candidates:
     )  # fmt: skip
 
 
+def scatter_rows(got: Candidates, rows: jax.Array, sel: jax.Array, b: int):
+    """Candidates [R, C] of the registered rows placed back into a batch of b rows: rows [R]
+    their batch indices, sel [R] bool the ones that really asked (top_k also picks idle rows
+    when fewer than R recover; theirs count as not registered). Returns (Candidates [b, C],
+    empty elsewhere; in_call [b] bool)."""
+    keep = sel[:, None]
+    got = got.replace(
+        valid=got.valid & keep, accepted=got.accepted & keep,
+        multimodal=got.multimodal & keep, weak=got.weak & keep,
+    )  # fmt: skip
+    full = jax.tree.map(lambda e, g: e.at[rows].set(g), empty(b, got.valid.shape[1]), got)
+    return full, jnp.zeros((b,), bool).at[rows].set(sel)
+
+
 def register_recovery(state, memory, robot, scan, scan_mask, described, recovering, config):
     """Wide registration of up to R = config.recovery_rows(B) rows of recovering [B] bool
     (longest since their last one first): the recovery window with `recovery_seeds`.
@@ -207,13 +221,7 @@ def register_recovery(state, memory, robot, scan, scan_mask, described, recoveri
             robot[rows],
             recovery_seeds(prior, config), config.min_confidence_recovery, config,
         )  # fmt: skip
-        keep = sel[:, None]
-        got = got.replace(
-            valid=got.valid & keep, accepted=got.accepted & keep,
-            multimodal=got.multimodal & keep, weak=got.weak & keep,
-        )  # fmt: skip
-        full = jax.tree.map(lambda e, g: e.at[rows].set(g), empty(b, c), got)
-        return full, jnp.zeros((b,), bool).at[rows].set(sel)
+        return scatter_rows(got, rows, sel, b)
 
     def skip(_):
         return empty(b, c), jnp.zeros((b,), bool)
