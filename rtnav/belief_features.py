@@ -20,7 +20,7 @@ from rtnav import tracker_candidates as cand
 from rtnav.kernels import pose2d
 from rtnav.route_memory import RouteMemory
 from rtnav.tracker_config import TrackerConfig
-from rtnav.tracker_features import TRACKER_NAMES
+from rtnav.tracker_features import decision_vector
 
 
 @struct.dataclass
@@ -116,20 +116,4 @@ def decision_features(
         "self_similar": h.multimodal | h.weak | n.multimodal | n.weak, "has_next": mode > 0,
         "anchors_left": mode,
     }  # fmt: skip
-    f32 = jnp.float32
-    return jnp.concatenate(
-        [
-            h.features,
-            n.features,
-            jnp.stack(
-                [
-                    h.confidence - n.confidence, h.overlap - n.overlap, h.quality - n.quality,
-                    h.median - n.median,
-                ],
-                axis=-1,
-            ),
-            jnp.stack([jnp.asarray(cols[k], f32) for k in TRACKER_NAMES], axis=-1),
-            feature_windows.stats(windows, config.windows),
-        ],
-        axis=-1,
-    )  # fmt: skip
+    return decision_vector(h, n, cols, windows, config)

@@ -26,7 +26,7 @@ from rtnav.reliability import DEFAULT_GUARD, GuardConfig, HeuristicReliability, 
 from rtnav.route_estimate import RouteEstimate, TrackOutcome, geometry, no_belief
 from rtnav.route_memory import RouteMemory
 from rtnav.tracker_config import DEFAULT_TRACKER, TrackerConfig
-from rtnav.tracker_features import TRACKER_NAMES, decision_names, describe_scan
+from rtnav.tracker_features import decision_names, decision_vector, describe_scan
 from rtnav.tracker_state import TrackerState, merge
 from rtnav.tracker_state import init_tracker as _init
 
@@ -153,7 +153,6 @@ def track(
         ),
         active,
     )  # fmt: skip
-    f32 = jnp.float32
     tracker_cols = {
         "reloc_confidence": conf_p, "used_confidence": used.confidence,
         "used_overlap": used.overlap, "used_multimodal": used.multimodal,
@@ -170,22 +169,7 @@ def track(
         jnp.sum(votes, axis=1), "self_similar": similar, "has_next": has_next,
         "anchors_left": prop.current,
     }  # fmt: skip
-    features = jnp.concatenate(
-        [
-            h.features,
-            n.features,
-            jnp.stack(
-                [
-                    h.confidence - n.confidence, h.overlap - n.overlap, h.quality - n.quality,
-                    h.median - n.median,
-                ],
-                axis=-1,
-            ),
-            jnp.stack([jnp.asarray(tracker_cols[k], f32) for k in TRACKER_NAMES], axis=-1),
-            feature_windows.stats(windows, config.windows),
-        ],
-        axis=-1,
-    )  # fmt: skip
+    features = decision_vector(h, n, tracker_cols, windows, config)
     names = decision_names(config)
     rel = jnp.clip(model.score(features, names), 0.0, 1.0)
     g = reliability.decide(rel, state.guard, guard)

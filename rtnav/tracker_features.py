@@ -82,6 +82,29 @@ def decision_names(config: TrackerConfig) -> tuple[str, ...]:
     )
 
 
+def decision_vector(h, n, tracker_cols: dict, windows, config: TrackerConfig) -> jax.Array:
+    """[B, len(decision_names(config))] from the current and next candidates h, n (Candidates:
+    `features`, `confidence`, `overlap`, `quality`, `median`, all [B]-leading), the tracker
+    columns by TRACKER_NAMES and the temporal windows' state."""
+    f32 = jnp.float32
+    return jnp.concatenate(
+        [
+            h.features,
+            n.features,
+            jnp.stack(
+                [
+                    h.confidence - n.confidence, h.overlap - n.overlap, h.quality - n.quality,
+                    h.median - n.median,
+                ],
+                axis=-1,
+            ),
+            jnp.stack([jnp.asarray(tracker_cols[k], f32) for k in TRACKER_NAMES], axis=-1),
+            feature_windows.stats(windows, config.windows),
+        ],
+        axis=-1,
+    )  # fmt: skip
+
+
 def candidate_block(
     reg: Registration,
     scan: ScanDescription,
