@@ -51,6 +51,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from functools import partial
 from typing import Any
 
 import jax
@@ -132,6 +133,7 @@ class Engine:
     _blocks: dict = field(default_factory=dict)
     _host_steps: dict = field(default_factory=dict)
     _placed: dict = field(default_factory=dict)
+    _start: Callable | None = None
 
     def rows(self) -> RowPlacement:
         """Where a leg's rows go (placement, or every local device)."""
@@ -164,6 +166,14 @@ class Engine:
             reliability=self.reliability,
             log_features=self.log_features,
         )
+
+    def start(self):
+        """The compiled first-state function of a leg (world, starts [B, 3], body and scan keys) -> the
+        body, its first scan and the memory that records it. Compiled once: run eagerly it is
+        hundreds of small op compiles per new batch shape."""
+        if self._start is None:
+            self._start = jax.jit(partial(_first_state, self.body, self.lidar, self.memory))
+        return self._start
 
     # Compiled functions are cached by what varies between legs (budget, online rows), so
     # legs of equal budgets share one compile.
@@ -418,17 +428,24 @@ def _run_host_leg(
     return _result(ro, stacked, leg_spec, timings, b_real)
 
 
+def _first_state(body: Body, lidar_cfg, memory_cfg, world, starts, k_body, k_scan):
+    b = starts.shape[0]
+    body_state = body.init(world, starts, k_body)
+    scan = lidar.scan(world, body, body_state, k_scan, lidar_cfg)
+    pts, msk = voxel_scan(scan, memory_cfg)
+    odom = odometry.init_odometry(b)
+    memory = route_memory.init_memory(b, memory_cfg)
+    memory = route_memory.record(
+        memory, odom, pts, msk, body.pose(body_state), jnp.ones((b,), bool), memory_cfg
+    )
+    return body_state, odom, memory, pts, msk
+
+
 def _initial(engine: Engine, world, starts: np.ndarray, key, goal_distance) -> Rollout:
     b = starts.shape[0]
     k_body, k_scan, k_pol = jax.random.split(key, 3)
-    body_state = engine.body.init(world, jnp.asarray(starts), k_body)
-    scan = lidar.scan(world, engine.body, body_state, k_scan, engine.lidar)
-    pts, msk = voxel_scan(scan, engine.memory)
-    odom = odometry.init_odometry(b)
-    memory = route_memory.init_memory(b, engine.memory)
-    memory = route_memory.record(
-        memory, odom, pts, msk, engine.body.pose(body_state), jnp.ones((b,), bool), engine.memory
-    )
+    first = engine.start()(world, jnp.asarray(starts), k_body, k_scan)
+    body_state, odom, memory, pts, msk = first
     zeros = jnp.zeros((b,), jnp.int32)
     return Rollout(
         body=body_state,
