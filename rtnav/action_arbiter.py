@@ -204,15 +204,6 @@ def arbitrate(
     )
 
 
-def class_margin(bearing: jnp.ndarray, config: ArbiterConfig = DEFAULT_ARBITER) -> jnp.ndarray:
-    """Angle (rad) from a body-frame bearing [B] (rad) to the nearest boundary of its
-    directional class (|bearing| = forward_deg or pi): how far the bearing may be wrong
-    before the replacement changes class. [B] -> [B] >= 0."""
-    a = jnp.abs(jnp.asarray(bearing, jnp.float32))
-    edge = jnp.deg2rad(jnp.asarray(config.forward_deg, jnp.float32))
-    return jnp.where(a <= edge, edge - a, jnp.minimum(a - edge, jnp.pi - a))
-
-
 def override_agrees(
     replacement_kind: jnp.ndarray,
     true_bearing: jnp.ndarray,

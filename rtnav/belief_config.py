@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 BELIEF_COLUMNS = (
     "belief_mode_mass", "belief_entropy", "belief_modes", "belief_agreement", "belief_gate",
-    "belief_stale", "belief_override",
+    "belief_stale",
 )  # fmt: skip
 """Columns of `RouteEstimate.belief` (and of the decision table): the mode's probability, the
 normalised entropy, the number of modes, the mass within agreement_radius of the mode, the
@@ -100,32 +100,15 @@ class BeliefConfig:
     registered with good confidence within this many decisions: the bearing comes from the
     mode's offset, which only dead reckoning moves in between."""
 
-    # Override permission (on top of the gate; the hint and verifier read the gate alone). An
-    # override executes the class of the estimated bearing, so it needs that class, not only
-    # the anchor, to be right: a bearing near the forward/turn boundary, or seen from a mode
-    # whose pose error subtends a wide angle at a near target, can be in the wrong class while
-    # the anchor index is right.
-    override_margin_deg: float = 5.0
-    """The estimated bearing must clear its class boundary (action_arbiter.class_margin) by
-    this many degrees ..."""
-    override_position_std: float = 0.05
-    """... plus the angle this position error (m) subtends at the target distance ..."""
-    override_mode_mass: float = 0.95
-    """... with at least this mass on the mode itself ..."""
-    override_stale: int = 1
-    """... and the mode (or a neighbour) registered with good confidence within this many
-    decisions."""
-
     def __post_init__(self) -> None:
         positive = (
             "progress_std_min", "temperature", "min_reliability", "score_epsilon",
-            "override_position_std",
             "consistency_translation", "consistency_rotation_deg",
         )  # fmt: skip
         for name in positive + ("inlier_scale",):
             if not getattr(self, name) > 0:
                 raise ValueError(f"BeliefConfig.{name} must be > 0, got {getattr(self, name)}")
-        for name in ("motion_noise", "cell_lead", "window_locality", "override_margin_deg"):
+        for name in ("motion_noise", "cell_lead", "window_locality"):
             if getattr(self, name) < 0:
                 raise ValueError(f"BeliefConfig.{name} must be >= 0, got {getattr(self, name)}")
         if not 0 <= self.floor < 1:
@@ -141,16 +124,14 @@ class BeliefConfig:
             raise ValueError("BeliefConfig.null_score and agreement_radius must be >= 0")
         for name in (
             "mode_threshold", "gate_agreement", "gate_entropy", "good_confidence",
-            "odometry_min_confidence", "override_mode_mass",
+            "odometry_min_confidence",
         ):  # fmt: skip
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"BeliefConfig.{name} must be in [0, 1]")
         if len(self.yaw_offsets_deg) < 1:
             raise ValueError("BeliefConfig.yaw_offsets_deg must hold at least one offset")
-        if self.recovery_after < 1 or self.gate_stale < 0 or self.override_stale < 0:
-            raise ValueError(
-                "BeliefConfig needs recovery_after >= 1, gate_stale >= 0 and override_stale >= 0"
-            )
+        if self.recovery_after < 1 or self.gate_stale < 0:
+            raise ValueError("BeliefConfig needs recovery_after >= 1 and gate_stale >= 0")
         if not 0.0 < self.recovery_fraction <= 1.0:
             raise ValueError(
                 f"BeliefConfig.recovery_fraction must be in (0, 1], got {self.recovery_fraction}"

@@ -23,9 +23,7 @@ Per Return decision and row (TrackerState.belief holds the belief, rtnav.route_b
 6. Estimate: current, target, bearing, distance and remaining from the mode hypothesis. The
    belief's own reliability (one mode, agreement, entropy, a recent registration near the
    mode) is the guard of the hint, the override and the verifier (reliability.belief_guard);
-   the estimate's confidence is the agreement mass (the authorisation gate reads it). The
-   override needs more (`override_permitted`): it executes the bearing's class, so that class
-   must be clear of its boundary by the bearing's uncertainty, on a strong, fresh mode.
+   the estimate's confidence is the agreement mass (the authorisation gate reads it).
 """
 
 from __future__ import annotations
@@ -37,7 +35,6 @@ import jax.numpy as jnp
 
 from rtnav import belief_features, feature_windows, reliability, route_belief, route_memory
 from rtnav import tracker_candidates as cand
-from rtnav.action_arbiter import DEFAULT_ARBITER, ArbiterConfig, class_margin
 from rtnav.kernels import icp, pose2d
 from rtnav.odometry import Odometry
 from rtnav.reliability import (
@@ -90,28 +87,6 @@ def _register_recovery(state, memory, index, prior, scan, scan_mask, described, 
         return cand.empty(b, w), jnp.zeros((b,), bool)
 
     return jax.lax.cond(jnp.any(recovering), run, skip, None)
-
-
-def override_permitted(
-    bearing: jax.Array,
-    distance: jax.Array,
-    mode_mass: jax.Array,
-    since_fix: jax.Array,
-    config: TrackerConfig = DEFAULT_TRACKER,
-    arbiter: ArbiterConfig = DEFAULT_ARBITER,
-) -> jax.Array:
-    """[B] bool: the mode's bearing [B] (rad) to its target at distance [B] (m) is clear of its
-    class boundary by override_margin_deg plus the angle override_position_std subtends there,
-    the mode holds override_mode_mass and was registered within override_stale decisions."""
-    bc = config.belief
-    spread = jnp.arctan2(bc.override_position_std, jnp.maximum(distance, 1e-3))
-    clear = class_margin(bearing, arbiter) >= jnp.deg2rad(bc.override_margin_deg) + spread
-    return (
-        clear
-        & jnp.isfinite(bearing)
-        & (mode_mass >= bc.override_mode_mass)
-        & (since_fix <= bc.override_stale)
-    )
 
 
 def scan_odometry(
@@ -257,11 +232,8 @@ def track(
     fix = jnp.any(good & (jnp.abs(c.index - s.mode[:, None]) <= bc.agreement_radius), axis=1)
     since_fix = jnp.where(fix, 0, state.since_fix + 1).astype(jnp.int32)
     gate_ok = route_belief.gate(s, bc) & (since_fix <= bc.gate_stale) & active
+    g = reliability.belief_guard(gate_ok, rel, guard)
     fields = route_belief.to_estimate_fields(post, memory)
-    may_override = override_permitted(
-        fields["bearing"], fields["distance"], s.mode_mass, since_fix, config
-    )
-    g = reliability.belief_guard(gate_ok, rel, guard, override_ok=may_override)
     current = fields.pop("current")
     pose = fields.pop("pose")
     new = state.replace(
@@ -296,7 +268,7 @@ def track(
     summary_cols = jnp.stack(
         [
             s.mode_mass, s.entropy, s.modes.astype(f32), s.agreement, gate_ok.astype(f32),
-            since_fix.astype(f32), (gate_ok & may_override).astype(f32),
+            since_fix.astype(f32),
         ],
         axis=-1,
     )  # fmt: skip

@@ -193,18 +193,14 @@ def decide(reliability: jax.Array, state: GuardState, config: GuardConfig) -> Gu
 
 
 def belief_guard(
-    belief_ok: jax.Array,
-    reliability: jax.Array,
-    config: GuardConfig = DEFAULT_GUARD,
-    override_ok: jax.Array | None = None,
+    belief_ok: jax.Array, reliability: jax.Array, config: GuardConfig = DEFAULT_GUARD
 ) -> GuardDecision:
     """Guard of rows whose route estimate comes from the route belief (rtnav.belief_tracker).
 
     belief_ok [B] bool: the belief's own reliability gate (route_belief.gate: one mode, mass
     agreeing with it, low entropy, recently registered). It authorises the hint, the override,
     the forced stop and the stop veto in GATE_JOINT and GATE_PER_COMPONENT modes (the belief
-    is one signal, not three); override_ok [B] (None: True) further restricts the override
-    (belief_tracker.override_permitted); GATE_NONE rows are authorised throughout. The calibrated
+    is one signal, not three); GATE_NONE rows are authorised throughout. The calibrated
     reliabilities [B, 3] only fill `trusted` for the logs: in the belief they temper the
     evidence instead (route_belief.temperature_from_reliability). The belief has no promotion
     requests to veto, so it never fails open.
@@ -220,15 +216,13 @@ def belief_guard(
     mode = jnp.broadcast_to(jnp.asarray(config.mode, jnp.int32), (b,))
     off = mode == GATE_NONE
     allowed = off | ok
-    extra = jnp.ones_like(ok) if override_ok is None else jnp.asarray(override_ok, bool)
-    override = off | (ok & extra)
     reason = jnp.where(
         off,
         GuardReason.NO_GATE,
         jnp.where(ok, GuardReason.BELIEF_TRUSTED, GuardReason.BELIEF_BLOCKED),
     ).astype(jnp.int32)
     return GuardDecision(
-        trusted=r >= thr, promotion=allowed, hint=allowed, override=override,
+        trusted=r >= thr, promotion=allowed, hint=allowed, override=allowed,
         force_stop=allowed, stop_veto=allowed, failed_open=jnp.zeros((b,), bool), reason=reason,
     )  # fmt: skip
 

@@ -12,11 +12,10 @@ from matplotlib.path import Path
 from rtnav.action_arbiter import (
     ArbiterConfig,
     arbitrate,
-    class_margin,
     corridor_blocked,
     override_agrees,
 )
-from rtnav.policies.actions import FORWARD, LEFT, RIGHT, STOP, bearing_class
+from rtnav.policies.actions import FORWARD, LEFT, RIGHT, STOP
 from rtnav.reason_codes import Reason, codes_of
 
 R = Reason
@@ -250,23 +249,6 @@ def test_post_hoc_override_class():
     replacement = jnp.array([LEFT, LEFT, FORWARD, RIGHT])
     true_bearing = jnp.deg2rad(jnp.array([40.0, -40.0, 5.0, 5.0]))
     np.testing.assert_array_equal(override_agrees(replacement, true_bearing), [1, 0, 1, 0])
-
-
-def test_class_margin_is_the_distance_to_a_class_change():
-    deg = np.array([0.0, 10.0, -14.0, 15.0, 20.0, -90.0, 170.0, -179.0])
-    want = np.array([15.0, 5.0, 1.0, 0.0, 5.0, 75.0, 10.0, 1.0])
-    got = np.degrees(np.asarray(class_margin(jnp.deg2rad(jnp.asarray(deg)))))
-    np.testing.assert_allclose(got, want, atol=1e-3)
-    # Property: moving the bearing by less than the margin never changes its class; by a bit
-    # more than the margin, towards the boundary, it does (or reaches the +-pi seam).
-    rng = np.random.default_rng(0)
-    b = rng.uniform(-np.pi, np.pi, 400).astype(np.float32)
-    m = np.asarray(class_margin(jnp.asarray(b)))
-    cls = np.asarray(bearing_class(jnp.asarray(b)))
-    for frac in (-0.99, -0.5, 0.5, 0.99):
-        for sign in (-1.0, 1.0):
-            moved = np.clip(np.abs(b) + sign * frac * m, 0.0, np.pi) * np.sign(b)
-            assert (np.asarray(bearing_class(jnp.asarray(moved))) == cls).all()
 
 
 def test_bad_input():

@@ -82,30 +82,6 @@ def fns():
 
 
 @pytest.fixture(scope="module")
-def test_belief_guard_override_needs_override_ok_too():
-    ok = jnp.asarray([True, True, False, True])
-    extra = jnp.asarray([True, False, True, False])
-    mode = jnp.asarray([GATE_JOINT, GATE_JOINT, GATE_JOINT, GATE_NONE])
-    g = belief_guard(ok, jnp.full((4, 3), 0.9), GuardConfig(mode=mode), override_ok=extra)
-    assert np.asarray(g.override).tolist() == [True, False, False, True]
-    assert np.asarray(g.hint).tolist() == [True, True, False, True]  # the hint reads the gate
-
-
-def test_override_permitted_cases():
-    bc = CFG.belief
-    deg = jnp.deg2rad
-    # Margin at 2 m: 5 deg + atan(0.05 / 2) = 6.43 deg; at 0.4 m: 5 + 7.13 = 12.13 deg.
-    bearing = deg(jnp.asarray([0.0, 9.0, 8.0, 40.0, 25.0, 40.0, 40.0, 40.0]))
-    distance = jnp.asarray([2.0, 2.0, 2.0, 2.0, 0.4, 2.0, 2.0, 2.0])
-    mass = jnp.asarray([0.99, 0.99, 0.99, 0.99, 0.99, 0.9, 0.99, 0.99])
-    since = jnp.asarray([0, 0, 0, 0, 0, 0, bc.override_stale + 1, bc.override_stale])
-    got = belief_tracker.override_permitted(bearing, distance, mass, since, CFG)
-    assert np.asarray(got).tolist() == [True, False, True, True, False, False, False, True]
-    assert not bool(belief_tracker.override_permitted(
-        jnp.asarray([jnp.nan]), jnp.asarray([1.0]), jnp.asarray([1.0]), jnp.asarray([0]), CFG
-    )[0])  # fmt: skip
-
-
 def perfect(fns):
     scenes, starts = office_rows()
     return simulate(fns, scenes, starts, ROUTES)
