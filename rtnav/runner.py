@@ -168,9 +168,9 @@ class Engine:
         )
 
     def start(self):
-        """The compiled first-state function of a leg (world, starts [B, 3], body and scan keys) -> the
-        body, its first scan and the memory that records it. Compiled once: run eagerly it is
-        hundreds of small op compiles per new batch shape."""
+        """The compiled first state of a leg: (world, starts [B, 3], body key, scan key) -> the
+        body, odometry, memory recording the first scan, and that scan. Compiled once: run
+        eagerly it is hundreds of small op compiles per new batch shape."""
         if self._start is None:
             self._start = jax.jit(partial(_first_state, self.body, self.lidar, self.memory))
         return self._start
