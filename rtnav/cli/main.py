@@ -22,6 +22,8 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # Help texts are plain: "[go2] settings" and "[default: ...]" are text, not rich markup.
+    rich_markup_mode=None,
 )
 app.add_typer(scene_cmd.app, name="scene")
 app.add_typer(episodes_cmd.app, name="episodes")
