@@ -91,15 +91,16 @@ def after_chunk(
     moved: jnp.ndarray,
     turned: jnp.ndarray,
     goal_distance: jnp.ndarray,
-    budget_chunks: int,
+    budget_chunks: int | jnp.ndarray,
     fallen: jnp.ndarray,
     config: ProtocolConfig,
     infrastructure: jnp.ndarray | None = None,
 ) -> LegStatus:
     """Account one chunk of every row. stop_executed [B]: a STOP was executed at this chunk's
-    decision; moved [B] m and turned [B] rad in this chunk; goal_distance [B] m after it.
-    infrastructure [B] bool or None: the row's decision got no action from any policy server;
-    it ends with END_INFRASTRUCTURE, ahead of every other reason (its real outcome is unknown)."""
+    decision; moved [B] m and turned [B] rad in this chunk; goal_distance [B] m after it;
+    budget_chunks: the leg's budget, one for all rows or [B]. infrastructure [B] bool or None:
+    the row's decision got no action from any policy server; it ends with END_INFRASTRUCTURE,
+    ahead of every other reason (its real outcome is unknown)."""
     act = status.active
     chunks = status.chunks + act.astype(jnp.int32)
     motion = (moved > config.motion_epsilon) | (jnp.abs(turned) > config.motion_epsilon)

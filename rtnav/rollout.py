@@ -55,6 +55,7 @@ class LegSpec:
     phase: OUTBOUND or RETURN. goal: [B, 2] world metres (Return: the Outbound start s0).
     path: [B, W, 2] the leg instruction's route, world metres; path_mask: [B, W].
     instruction_id: [B] index into the run's instruction table.
+    budget: [B] int32 chunks the leg may take (data, so both legs share one compile).
     """
 
     phase: jax.Array
@@ -62,6 +63,7 @@ class LegSpec:
     path: jax.Array
     path_mask: jax.Array
     instruction_id: jax.Array
+    budget: jax.Array
 
 
 @struct.dataclass
@@ -94,7 +96,6 @@ class StepSettings:
     protocol: protocol.ProtocolConfig
     memory: route_memory.MemoryConfig
     tracker: TrackerConfig
-    budget_chunks: int
     n_online: int  # rows [0, n_online) use the online estimate
     reliability: ReliabilityModel = DEFAULT_MODEL  # scores the online rows' route estimates
     log_features: bool = False  # add the estimate's feature vector [B, F] to the logs
@@ -196,7 +197,7 @@ def pre_decision(
     body: Body, s: StepSettings, world, spec: LegSpec, rc: decision.RowConfig, ro: Rollout
 ) -> PreDecision:
     """The part of a chunk before the policy: route estimate, hint, Observation. Reads no
-    budget and no randomness (s.budget_chunks is unused)."""
+    budget and no randomness."""
     del world  # the estimate reads the rollout's scans, not the world
     true_pose = body.pose(ro.body)
     in_return = spec.phase == RETURN
@@ -315,7 +316,7 @@ def post_decision(
         moved,
         turned,
         new_goal_dist,
-        s.budget_chunks,
+        spec.budget,
         body_state.fallen,
         s.protocol,
         infrastructure=failed,

@@ -50,7 +50,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from functools import partial
 from typing import Any
 
@@ -152,16 +152,12 @@ class Engine:
             self._placed[key] = (fn, p.jit(fn, in_shardings, args, b))
         return self._placed[key][1]
 
-    def settings(self, leg: int, n_online: int) -> StepSettings:
-        budget = (
-            self.protocol.outbound_budget_s if leg == OUTBOUND else self.protocol.return_budget_s
-        )
+    def settings(self, n_online: int) -> StepSettings:
         return StepSettings(
             lidar=self.lidar,
             protocol=self.protocol,
             memory=self.memory,
             tracker=self.tracker,
-            budget_chunks=self.protocol.chunks(budget),
             n_online=n_online,
             reliability=self.reliability,
             log_features=self.log_features,
@@ -175,26 +171,20 @@ class Engine:
             self._start = jax.jit(partial(_first_state, self.body, self.lidar, self.memory))
         return self._start
 
-    # Compiled functions are cached by what varies between legs (budget, online rows), so
-    # legs of equal budgets share one compile.
-    def block(self, leg: int, n_online: int):
+    # Compiled functions are cached by the number of online rows only: a leg's budget and
+    # phase are data (LegSpec), so legs with the same online rows share one compile.
+    def block(self, n_online: int):
         """The jittable path's compiled block of `runner.block_chunks` chunks."""
-        s = self.settings(leg, n_online)
-        key = (s.budget_chunks, n_online)
-        if key not in self._blocks:
-            self._blocks[key] = make_block(self.body, self.policy, s, self.runner.block_chunks)
-        return self._blocks[key]
+        if n_online not in self._blocks:
+            s = self.settings(n_online)
+            self._blocks[n_online] = make_block(self.body, self.policy, s, self.runner.block_chunks)
+        return self._blocks[n_online]
 
-    def host_step(self, leg: int, n_online: int):
+    def host_step(self, n_online: int):
         """The host path's (pre, post) jitted halves of a chunk (policy-independent)."""
-        s = self.settings(leg, n_online)
-        pre_key, post_key = ("pre", n_online), ("post", s.budget_chunks, n_online)
-        if pre_key not in self._host_steps:  # pre reads no budget: one compile for both legs
-            s_pre = replace(s, budget_chunks=0)
-            self._host_steps[pre_key] = make_host_step(self.body, s_pre)[0]
-        if post_key not in self._host_steps:
-            self._host_steps[post_key] = make_host_step(self.body, s)[1]
-        return self._host_steps[pre_key], self._host_steps[post_key]
+        if n_online not in self._host_steps:
+            self._host_steps[n_online] = make_host_step(self.body, self.settings(n_online))
+        return self._host_steps[n_online]
 
 
 PATH_WIDTH = 64
@@ -214,7 +204,7 @@ def _pad_paths(paths: list[np.ndarray], w: int = PATH_WIDTH) -> tuple[np.ndarray
     return out, mask
 
 
-def _spec(phase: int, goals, paths, instruction_ids) -> LegSpec:
+def _spec(engine: Engine, phase: int, goals, paths, instruction_ids) -> LegSpec:
     path, mask = _pad_paths(paths)
     b = len(paths)
     return LegSpec(
@@ -223,14 +213,18 @@ def _spec(phase: int, goals, paths, instruction_ids) -> LegSpec:
         path=jnp.asarray(path),
         path_mask=jnp.asarray(mask),
         instruction_id=jnp.asarray(instruction_ids, jnp.int32),
+        budget=jnp.full((b,), _budget_chunks(engine, phase), jnp.int32),
     )
+
+
+def _budget_chunks(engine: Engine, leg: int) -> int:
+    """Chunks a leg may take before it ends out of time (the protocol's budget)."""
+    p = engine.protocol
+    return p.chunks(p.outbound_budget_s if leg == OUTBOUND else p.return_budget_s)
 
 
 def _max_chunks(engine: Engine, leg: int) -> int:
-    budget = (
-        engine.protocol.outbound_budget_s if leg == OUTBOUND else engine.protocol.return_budget_s
-    )
-    return engine.protocol.chunks(budget) + engine.protocol.confirm_chunks + 1
+    return _budget_chunks(engine, leg) + engine.protocol.confirm_chunks + 1
 
 
 def _place(engine: Engine, world, spec, rc, ro, key):
@@ -288,7 +282,7 @@ def _run_leg(
     shared = engine.rows().replicated
     t0 = jax.device_put(jnp.int32(0), shared)
     block = engine.placed(
-        "block", engine.block(leg, n_online), (*shardings, shared), (*args, t0), ro.leg_step.size
+        "block", engine.block(n_online), (*shardings, shared), (*args, t0), ro.leg_step.size
     )
     logs: list[dict] = []
     timings: list[float] = []
@@ -367,7 +361,7 @@ def _run_host_leg(
             f"policy {policy.name!r} needs RGB frames but the engine has no frame provider "
             "(set Engine.frames, see rtnav.runner)"
         )
-    pre_fn, post_fn = engine.host_step(leg, n_online)
+    pre_fn, post_fn = engine.host_step(n_online)
     max_chunks = _max_chunks(engine, leg)
     leg_spec = spec
     args, shardings, b_real = _place(engine, world, spec, rc, ro, key)
@@ -489,7 +483,7 @@ def run_batch(
     world, _ = build_world(rows_scenes, engine.body)
     starts = np.stack([e.start for e in episodes]).astype(np.float32)
     goals = [e.goal for e in episodes]
-    spec = _spec(OUTBOUND, goals, [e.path for e in episodes], 2 * np.arange(n))
+    spec = _spec(engine, OUTBOUND, goals, [e.path for e in episodes], 2 * np.arange(n))
     dist0 = np.linalg.norm(starts[:, :2] - np.stack(goals), axis=1)
     ro = _initial(engine, world, starts, k_out, dist0)
     rc_out = decision.RowConfig.from_arrays(row_arrays([configs[0]], np.zeros(n, int)))
@@ -513,7 +507,7 @@ def run_batch(
     s0 = starts[ep_of_row, :2]
     here = np.asarray(engine.body.pose(forked.body))[:, :2]
     reverse = [reverse_of[e] for e in ep_of_row]
-    ret_spec = _spec(RETURN, list(s0), [r.path for r in reverse], 2 * ep_of_row + 1)
+    ret_spec = _spec(engine, RETURN, list(s0), [r.path for r in reverse], 2 * ep_of_row + 1)
     b = len(ep_of_row)
     zeros = jnp.zeros((b,), jnp.int32)
     ret_ro = forked.replace(

@@ -40,7 +40,7 @@ from rtnav.configurations import BUILTIN, Configuration
 from rtnav.envs.bodies.kinematic import KinematicBody
 from rtnav.envs.scenes import FAMILIES
 from rtnav.metrics import return_given_outbound
-from rtnav.policies.base import RETURN, Action, Observation
+from rtnav.policies.base import Action, Observation
 from rtnav.policies.surrogate import (
     SurrogateConfig,
     SurrogatePolicy,
@@ -245,11 +245,11 @@ def one_way_protocol(p: ProtocolConfig) -> ProtocolConfig:
 class OneWayEngine(Engine):
     """Runs the reverse routes as one-way legs on `source`'s compiled Return blocks.
 
-    A compiled block depends on its leg only through the leg's time budget (the phase is
-    data), and the one-way budget is the Return budget, so `source.block(RETURN, ...)` is the
+    A compiled block does not depend on its leg (phase and time budget are data: this
+    protocol's budgets reach the rows through the runner's LegSpec), so `source.block` is the
     one-way block and nothing compiles again. The Return leg that the runner appends (never
-    used) runs the same block, cut off by the loop after this protocol's one-chunk Return
-    budget plus the confirmation scan: its rows' Return columns are meaningless.
+    used) runs the same block, cut off after this protocol's one-chunk Return budget plus the
+    confirmation scan: its rows' Return columns are meaningless.
     """
 
     source: Engine | None = None
@@ -265,16 +265,16 @@ class OneWayEngine(Engine):
             if getattr(self, name) is not getattr(src, name):
                 raise ValueError(f"OneWayEngine.{name} must be the source Engine's own")
 
-    def block(self, leg: int, n_online: int):
-        return self.source.block(RETURN, n_online)
+    def block(self, n_online: int):
+        return self.source.block(n_online)
 
 
 class CohortEvaluator:
     """evaluate(params) -> rates on a fixed cohort.
 
     Round trips of the cohort (the paper's protocol) on one Engine, the reverse routes run
-    directly as one-way legs on a OneWayEngine sharing its compiled blocks: two compiles in
-    all (Outbound and Return blocks), reused by every evaluation.
+    directly as one-way legs on a OneWayEngine sharing its compiled block: one compile in all
+    (every leg, language-only rows), reused by every evaluation.
     """
 
     def __init__(

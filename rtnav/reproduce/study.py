@@ -68,7 +68,7 @@ def settings_record(s: settings_mod.EvalSettings) -> dict:
 def body_engine(s: settings_mod.EvalSettings, body) -> Engine:
     """The runner's engine of the settings with `body` (fresh compile caches)."""
     engine = settings_mod.make_engine(s, make_policy(s.policy), s.runner)
-    return replace(engine, body=body, _blocks={}, _host_steps={})
+    return replace(engine, body=body, _blocks={}, _host_steps={}, _placed={}, _start=None)
 
 
 def run_dirs(out: Path, body: str) -> tuple[Path, Path]:

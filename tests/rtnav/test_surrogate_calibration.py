@@ -134,11 +134,11 @@ def test_without_errors_every_leg_succeeds_and_nothing_recompiles(evaluator, per
     r = perfect.rates
     assert r["outbound"] == 1.0 and r["one_way"] == 1.0, r
     assert r["return_given_outbound"] == 1.0, r
-    # Same parameters, same rates (seeded); the blocks compiled for the first evaluation serve
-    # every later one (one jitted Outbound and one Return block, each traced once).
+    # Same parameters, same rates (seeded); the block compiled for the first evaluation serves
+    # every later one and every leg (Outbound, Return, one-way: budgets are data), traced once.
     assert evaluator.measure(PERFECT).rates == r
     blocks = evaluator.round_trip_engine._blocks
-    assert len(blocks) == 2
+    assert len(blocks) == 1
     for fn in blocks.values():
         if hasattr(fn, "_cache_size"):
             assert fn._cache_size() == 1
