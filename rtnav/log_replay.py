@@ -173,7 +173,8 @@ class ReplayResult:
     anchor in the scan frame (registered, true, odometry prior); error_t [R] m and error_r
     [R] rad: robot pose in the chosen anchor's frame; correct, success: [R] bool;
     confidence: [R] relocalisation confidence; labels: [R, 3] good (pose, bearing, distance)
-    of the target anchor target [R];
+    of the target anchor target [R]; target_estimate / target_truth: [R, 3] that anchor in
+    the robot frame, from the relocalised belief and from the true pose (the labels' inputs);
     ref_prior_error_t / _r: [R] prior error towards the reference anchor; window_hit: [R] the
     window holds an anchor within the revisit radius of the scan (true positions);
     features: [R, F] with feature_names.
@@ -205,6 +206,8 @@ class ReplayResult:
     ref_prior_error_r: np.ndarray
     window_hit: np.ndarray
     target: np.ndarray
+    target_estimate: np.ndarray
+    target_truth: np.ndarray
     features: np.ndarray
     feature_names: tuple[str, ...]
     seconds: dict[str, float]
@@ -542,6 +545,7 @@ def replay_log(
         err_r <= np.deg2rad(config.success_rotation_deg)
     )
     target_truth = se2.relative(log.pose[rev.scan], log.pose[anchor_scan[out["target"]]])
+    target_estimate = out["target_estimate"].astype(np.float64)
     ref = anchor_scan[rev.anchor]
     ref_prior = se2.relative(odometry[rev.scan], odometry[ref])
     ref_truth = se2.relative(log.pose[rev.scan], log.pose[ref])
@@ -554,10 +558,11 @@ def replay_log(
         truth=truth, prior=out["prior"].astype(np.float64), error_t=err_t, error_r=err_r,
         correct=correct, success=correct & out["relocalised"].astype(bool),
         confidence=out["confidence"].astype(np.float64),
-        labels=reliability_labels(out["target_estimate"].astype(np.float64), target_truth, config),
+        labels=reliability_labels(target_estimate, target_truth, config),
         ref_prior_error_t=pe_t, ref_prior_error_r=pe_r,
         window_hit=_window_hit(window, anchor_scan, log.pose, rev.scan, config),
-        target=out["target"].astype(np.int64),
+        target=out["target"].astype(np.int64), target_estimate=target_estimate,
+        target_truth=target_truth,
         features=out["features"].astype(np.float64), feature_names=feature_names(config.tracker),
         seconds=dict(read=t_read - t0, memory=t_mem - t_read, register=t_reg - t_mem,
                      total=time.perf_counter() - t0),

@@ -26,6 +26,12 @@ COLLECT_HELP = """Run the online tracker over simulated round trips (online rows
 online_passive exploration rows) and write one rows file per finished batch into --out;
 rerunning the same command resumes, keeping finished batches."""
 
+COLLECT_LOGS_HELP = """Walk routes of the procedural scenes in passes (forward, back, forward),
+cast a real log's sensor (180 beams over 180 deg by default), write each walk as a CARMEN log
+and replay it as `rtnav logs replay` does (drifted odometry prior, one-shot registration
+against the nearest anchors of earlier passes): rows of the kind a real log's replay scores,
+one rows file per finished batch into --out; rerunning resumes."""
+
 TRAIN_HELP = """Train the MLP, calibrate it (Platt per head on grouped out-of-fold logits),
 apply the paper's threshold rule; write <out>/checkpoint, config.json and train_report.json."""
 
@@ -87,6 +93,42 @@ def collect_command(
     )  # fmt: skip
     settings = replace(EvalSettings(), reliability=reliability)
     files = collect(out, cfg, settings, progress=_say)
+    _say(f"{len(files)} rows files in {out}")
+
+
+@app.command("collect-logs", help=_one_line(COLLECT_LOGS_HELP))
+@user_errors
+def collect_logs_command(
+    out: Path = typer.Option(Path("runs/sim_log_rows"), help="directory of rows files"),
+    families: str = typer.Option(
+        "office,aliased,degenerate,cluttered", help="comma-separated scene families"
+    ),
+    seeds: str = typer.Option("200", help="comma-separated episode-pool seeds"),
+    episodes: int = typer.Option(16, help="walks (routes) per family and seed"),
+    batch_episodes: int = typer.Option(8, help="walks per batch (one rows file each)"),
+    passes: str = typer.Option("frf", help="passes over each route: f forward, r reverse"),
+    beams: int = typer.Option(180, help="beams of the simulated log sensor"),
+    fov: float = typer.Option(180.0, help="its field of view, degrees"),
+    window: str = typer.Option("nearest", help="replay candidate rule: nearest or sequence"),
+    nearest: int = typer.Option(28, help="nearest: candidate anchors per revisit"),
+    drift_max: float = typer.Option(8.0, help="largest multiplier of the replay's drift"),
+) -> None:
+    from dataclasses import replace
+
+    from rtnav.log_replay import DEFAULT_REPLAY
+    from rtnav.train_reliability.sim_logs import SimLogConfig, collect_sim_logs
+
+    try:
+        seed_list = tuple(int(v) for v in _csv(seeds))
+    except ValueError:
+        raise ValueError(f"--seeds must be comma-separated integers, got {seeds!r}") from None
+    cfg = SimLogConfig(
+        families=_csv(families), seeds=seed_list, episodes=episodes,
+        batch_episodes=batch_episodes, passes=passes, num_beams=beams, fov_deg=fov,
+        drift_max=drift_max,
+    )  # fmt: skip
+    replay = replace(DEFAULT_REPLAY, window=window, nearest=nearest)
+    files = collect_sim_logs(out, cfg, replay, progress=_say)
     _say(f"{len(files)} rows files in {out}")
 
 
