@@ -12,7 +12,8 @@ ECE and reliability diagram, raw and Platt re-calibrated on the held-out time ha
 reliability models' heads) and a picture; every scale of --drift-scales gets a short row
 (the prior's quality decides much of the outcome, so the sweep is part of the result).
 Models: the heuristic stand-in always (labelled as such), plus each --model
-'module:attribute[:argument]' (e.g. a trained model's loader and its checkpoint path).
+'module:attribute[:argument]' (e.g. a trained model's loader and its checkpoint path), by
+default the bundled ones (BUNDLED).
 """
 
 from __future__ import annotations
@@ -32,6 +33,12 @@ from rtnav.logs_report import summarise
 from rtnav.reliability import HeuristicReliability
 
 LOGS = ("intel", "aces", "infinite-corridor")
+BUNDLED = (
+    "rtnav.learned_reliability:load_log_reliability",
+    "rtnav.learned_reliability:load_default_reliability",
+)
+"""Models scored when no --model is given: the simulated-log model (trained on simulated
+logs under the log sensor) and the tracker's default model (trained on tracking decisions)."""
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -69,6 +76,13 @@ def _targets(logs: dict, models: list[str], headline: float) -> dict:
     return out
 
 
+def _bundled(spec: str) -> bool:
+    from rtnav import learned_reliability as lr
+
+    path = lr.LOG_CHECKPOINT if spec.endswith("load_log_reliability") else lr.DEFAULT_CHECKPOINT
+    return path.is_dir()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data-dir", default="../shared/data/carmen")
@@ -76,17 +90,23 @@ def main() -> None:
     ap.add_argument("--drift-scales", default="0,0.25,0.5,1,2")
     ap.add_argument("--headline", type=float, default=1.0, help="drift scale of the summary")
     ap.add_argument("--seed", type=int, default=0, help="seed of the random-walk drift")
-    ap.add_argument("--model", action="append", default=[], help="module:attribute[:arg]")
+    ap.add_argument(
+        "--model", action="append", default=[],
+        help="module:attribute[:arg] (repeatable; default: the bundled models)",
+    )  # fmt: skip
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/real_logs.json"))
     ap.add_argument("--figures", default=str(ROOT / "benchmarks/results/real_logs"))
     ap.add_argument("--progress", action="store_true")
-    ap.add_argument("--window", default="sequence", help="candidate rule: sequence or nearest")
-    ap.add_argument("--nearest", type=int, default=7, help="candidates of the nearest rule")
+    ap.add_argument("--window", default=DEFAULT_REPLAY.window, help="nearest or sequence")
+    ap.add_argument(
+        "--nearest", type=int, default=DEFAULT_REPLAY.nearest, help="candidates of nearest"
+    )
     args = ap.parse_args()
     enable_compilation_cache()
     scales = sorted({float(s) for s in args.drift_scales.split(",")} | {args.headline})
     models = {"heuristic_standin": HeuristicReliability()}
-    models.update({spec: load_model(spec) for spec in args.model})
+    specs = args.model or [s for s in BUNDLED if _bundled(s)]
+    models.update({spec: load_model(spec) for spec in specs})
     env = environment()
     t_all = time.perf_counter()
     logs = {}

@@ -12,11 +12,12 @@
    recorded >= 60 s earlier; same / oblique / reverse by the true heading difference.
 5. Candidates of a revisit (the choice documented here), among the anchors recorded >= 60 s
    before it, by the prior (odometry positions; no true pose is used):
+   `window="nearest"` (default): the `nearest` anchors closest to the scan (default 28),
+   whatever pass recorded them (C = nearest, ordered by distance), so a prior that drifted
+   by a few metres across passes still has the right anchor among its candidates;
    `window="sequence"`: the nearest anchor and its `neighbours` predecessors and successors
    in recording order (default 1: C = 3; slots outside the memory or inside the 60 s window
-   are empty); `window="nearest"`: the `nearest` anchors closest to the scan, whatever pass
-   recorded them (C = nearest, ordered by distance), so a prior that drifted by a few metres
-   across passes still has the right anchor among its candidates.
+   are empty).
 6. Registration: the tracker's recovery registration (`tracker_candidates.register`:
    `icp.register` with the paper's ICP defaults, 16 iterations, 0.45 m, seeds = the 24
    evenly spaced yaw seeds plus the prior, basin choice and the rejection rules with the
@@ -127,13 +128,16 @@ class ReplayConfig:
     revisits: RevisitConfig = DEFAULT_REVISITS
     drift: DriftConfig = DEFAULT_DRIFT
     tracker: TrackerConfig = DEFAULT_TRACKER
-    window: str = "sequence"
-    """Candidate rule: "sequence" (nearest + neighbours in recording order) or "nearest" (the
-    `nearest` closest anchors by prior position); see the module docstring."""
+    window: str = "nearest"
+    """Candidate rule: "nearest" (the `nearest` closest anchors by prior position) or
+    "sequence" (nearest + neighbours in recording order); see the module docstring. On intel
+    at drift x1 the recording-order window (C = 3) holds a true anchor for 91% of revisits
+    and relocalises 70% of same-direction ones, the 28 nearest 98.5% and 91%: a prior that
+    drifted across passes is near the right place of another pass, not of its own."""
     neighbours: int = 1
     """window "sequence": candidates on each side of the prior's nearest anchor
     (C = 2 x neighbours + 1)."""
-    nearest: int = 7
+    nearest: int = 28
     """window "nearest": candidates (C), the closest eligible anchors to the prior."""
     chunk: int = 16
     """Revisits per jitted registration call."""

@@ -57,6 +57,9 @@ def info(
     )
 
 
+LOG_MODEL = "rtnav.learned_reliability:load_log_reliability"
+
+
 @app.command("replay")
 @user_errors
 def replay(
@@ -70,17 +73,20 @@ def replay(
     ),
     seed: int = typer.Option(0, help="seed of the random-walk drift"),
     window: str = typer.Option(
-        "sequence",
-        help="candidate rule: sequence (the prior's nearest anchor and its neighbours in "
-        "recording order) or nearest (the --nearest closest anchors of any pass)",
+        "nearest",
+        help="candidate rule: nearest (the --nearest closest anchors of any pass) or sequence "
+        "(the prior's nearest anchor and its neighbours in recording order)",
     ),
     neighbours: int = typer.Option(1, help="sequence: candidate anchors each side of the nearest"),
-    nearest: int = typer.Option(7, help="nearest: candidate anchors per revisit"),
+    nearest: int = typer.Option(28, help="nearest: candidate anchors per revisit"),
     chunk: int = typer.Option(16, help="revisits per compiled registration call"),
     model: list[str] = typer.Option(
         None, help="reliability model to score, 'module:attribute[:argument]' (repeatable)"
     ),
     heuristic: bool = typer.Option(True, help="also score the heuristic stand-in reliability"),
+    log_model: bool = typer.Option(
+        True, help="also score the bundled simulated-log reliability model (where bundled)"
+    ),
     progress: bool = typer.Option(True, help="show a progress bar"),
 ) -> None:
     """Replay a log as a route: anchors every 1.0 m, revisits (<= 1.0 m, >= 60 s later),
@@ -97,7 +103,11 @@ def replay(
         drift=DriftConfig(scale=drift_scale, seed=seed), window=window, neighbours=neighbours,
         nearest=nearest, chunk=chunk,
     )  # fmt: skip
+    from rtnav.learned_reliability import LOG_CHECKPOINT
+
     models = {"heuristic_standin": load_model("heuristic")} if heuristic else {}
+    if log_model and LOG_CHECKPOINT.is_dir():
+        models[LOG_MODEL] = load_model(LOG_MODEL)
     for spec in model or []:
         models[spec] = load_model(spec)
     summary, _ = replay_to_dir(log, out, cfg, models, progress=progress)

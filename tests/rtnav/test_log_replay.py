@@ -83,7 +83,7 @@ def sim_log(tmp_path_factory):
     return path, pose, lap
 
 
-EXACT = replace(DEFAULT_REPLAY, drift=DriftConfig(scale=0.0))
+EXACT = replace(DEFAULT_REPLAY, drift=DriftConfig(scale=0.0), window="sequence")
 
 
 @pytest.fixture(scope="module")
@@ -136,7 +136,7 @@ def test_same_direction_revisits_relocalise_to_the_truth(exact, sim_log):
 
 
 def test_drift_moves_the_prior_not_the_revisits(exact, sim_log):
-    drifted = replay_log(sim_log[0], replace(DEFAULT_REPLAY, drift=DriftConfig(scale=2.0)))
+    drifted = replay_log(sim_log[0], replace(EXACT, drift=DriftConfig(scale=2.0)))
     np.testing.assert_array_equal(drifted.revisits.scan, exact.revisits.scan)
     assert np.median(drifted.ref_prior_error_t) > 0.05
     # The prior is the odometry's relative pose: its error against the truth, recomputed.
@@ -187,7 +187,7 @@ def test_cli_replay_and_info(tmp_path, sim_log, exact):
     out = tmp_path / "out"
     res = runner.invoke(
         app, ["logs", "replay", str(log), "--out", str(out), "--drift-scale", "0",
-              "--no-progress"],
+              "--window", "sequence", "--no-log-model", "--no-progress"],
     )  # fmt: skip
     assert res.exit_code == 0, res.output
     assert "same" in res.output and "success 100.0%" in res.output
