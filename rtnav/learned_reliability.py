@@ -43,6 +43,10 @@ CHECKPOINT_FORMAT = "rtnav-reliability-mlp"
 CHECKPOINT_FORMAT_VERSION = 1
 DEFAULT_CHECKPOINT = Path(__file__).with_name("reliability_model")
 """Where the committed trained default lives (absent until one is trained from collected data)."""
+LOG_CHECKPOINT = Path(__file__).with_name("log_reliability_model")
+"""The committed model for real logs' one-shot relocalisations: trained on simulated logs
+(`rtnav reliability collect-logs`, the log's 180-beam sensor and the replay's decisions), never
+on real rows; `rtnav logs replay` and the real-log benchmark score it on the logs."""
 
 
 class SchemaMismatch(ValueError):
@@ -310,6 +314,16 @@ def load_default_reliability(schema: FeatureSchema | None = None) -> LearnedReli
     return load_reliability(DEFAULT_CHECKPOINT, schema)
 
 
+def load_log_reliability(schema: FeatureSchema | None = None) -> LearnedReliability:
+    """The committed simulated-log model (`LOG_CHECKPOINT`); CheckpointError if none is there."""
+    if not LOG_CHECKPOINT.is_dir():
+        raise CheckpointError(
+            f"no simulated-log reliability model is bundled ({LOG_CHECKPOINT} is absent); "
+            "collect rows with `rtnav reliability collect-logs` and train one"
+        )
+    return load_reliability(LOG_CHECKPOINT, schema)
+
+
 def online_model(schema: FeatureSchema):
     """The reliability model of the online configuration: the committed trained default
     (checked against schema: a mismatch raises SchemaMismatch), or, while none is committed,
@@ -325,6 +339,7 @@ __all__ = [
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_FORMAT_VERSION",
     "DEFAULT_CHECKPOINT",
+    "LOG_CHECKPOINT",
     "CheckpointError",
     "FeatureSchema",
     "LearnedReliability",
@@ -338,6 +353,7 @@ __all__ = [
     "checkpoint_tree",
     "decision_schema",
     "load_default_reliability",
+    "load_log_reliability",
     "load_reliability",
     "model_from_checkpoint",
     "normalise",
