@@ -178,6 +178,31 @@ def test_default_checkpoint_and_online_model(monkeypatch, tmp_path, saved, small
         lr.online_model(lr.decision_schema())
 
 
+def test_log_checkpoint(monkeypatch, tmp_path, saved, small_rows):
+    import shutil
+
+    import rtnav.learned_reliability as lr
+
+    monkeypatch.setattr(lr, "LOG_CHECKPOINT", tmp_path / "absent")
+    with pytest.raises(CheckpointError, match="collect-logs"):
+        lr.load_log_reliability()
+    shutil.copytree(saved, tmp_path / "bundled")
+    monkeypatch.setattr(lr, "LOG_CHECKPOINT", tmp_path / "bundled")
+    assert lr.load_log_reliability(small_rows.schema).name == "learned_mlp"
+
+
+def test_bundled_log_model_reads_the_replay_features():
+    """The committed simulated-log model scores the replay's decision columns."""
+    import rtnav.learned_reliability as lr
+    from rtnav.log_replay import feature_names
+
+    model = lr.load_log_reliability()
+    names = feature_names()
+    x = np.full((3, len(names)), np.nan, np.float32)
+    p = np.asarray(model.score(x, names))
+    assert p.shape == (3, 3) and np.isfinite(p).all() and ((p >= 0) & (p <= 1)).all()
+
+
 def test_decision_schema_is_the_trackers():
     from rtnav.learned_reliability import decision_schema
     from rtnav.tracker_config import DEFAULT_TRACKER
