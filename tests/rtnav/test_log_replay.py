@@ -12,6 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from rtnav import calibration_metrics as cm
+from rtnav.cli.logs_cmd import LOG_MODEL
 from rtnav.cli.main import app
 from rtnav.envs.logs.carmen_write import write_carmen
 from rtnav.envs.logs.drift import DriftConfig
@@ -199,6 +200,17 @@ def test_cli_replay_and_info(tmp_path, sim_log, exact):
         "seconds": summary["seconds"]
     }
     assert json.loads((out / f"{name}_config.json").read_text())["drift"]["scale"] == 0.0
+    # By default the bundled simulated-log model is scored beside the stand-in.
+    res = runner.invoke(
+        app, ["logs", "replay", str(log), "--out", str(tmp_path / "with_model"), "--drift-scale",
+              "0", "--window", "sequence", "--no-progress"],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    names = json.loads((tmp_path / "with_model" / f"{name}_summary.json").read_text())
+    assert names["model_names"] == {
+        "heuristic_standin": "heuristic_standin",
+        LOG_MODEL: "learned_mlp",
+    }
     res = runner.invoke(app, ["logs", "info", str(log)])
     assert res.exit_code == 0 and f"{len(sim_log[1])} scans x 180 readings" in res.output
     bad = tmp_path / "bad.log"
