@@ -31,5 +31,3 @@ def room_world(room_scenes, quiet_body):
 def body_fns(quiet_body):
     """Jitted init/step of the quiet body, shared so each shape compiles once."""
     return jax.jit(quiet_body.init), jax.jit(quiet_body.step)
-
-

@@ -127,9 +127,7 @@ def test_remote_policy_from_settings():
         assert policy.config.servers == ("a:1", "b:2") and policy.config.protocol == "navila"
         assert policy.config.pool.request_timeout_s == 5.0
         assert isinstance(frame_provider(policy), RgbFrames)
-    no_rgb = settings.load(
-        None, {"policy": "remote", "remote": {"servers": ["a:1"], "rgb": False}}
-    )
+    no_rgb = settings.load(None, {"policy": "remote", "remote": {"servers": ["a:1"], "rgb": False}})
     with make_policy(no_rgb.policy, no_rgb) as policy:
         assert not policy.needs_rgb and frame_provider(policy) is None
     assert frame_provider(make_policy("surrogate")) is None
