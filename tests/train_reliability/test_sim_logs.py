@@ -118,15 +118,18 @@ def test_collection_end_to_end(tmp_path):
     cfg = SimLogConfig(
         families=("office",), episodes=1, batch_episodes=1, drift_min=0.0, drift_max=0.0
     )
-    files = collect_sim_logs(tmp_path, cfg, DEFAULT_REPLAY)
+    # The recording-order window (3 candidates): with an exact prior its right anchor is
+    # among them and few look-alikes are (the default 28 nearest pick some in small offices).
+    replay = replace(DEFAULT_REPLAY, window="sequence")
+    files = collect_sim_logs(tmp_path, cfg, replay)
     assert [f.name for f in files] == ["rows-office-200-0000.parquet"]
     rows = read_rows(tmp_path)
     assert len(rows.bad) > 5 and set(rows.config) == {sim_logs.CONFIG_NAME}
-    assert rows.schema.names == sim_logs.schema(DEFAULT_REPLAY).names
+    assert rows.schema.names == sim_logs.schema(replay).names
     # An exact prior in a static scene: almost every revisit's target is seen right.
     assert rows.bad[:, 1].mean() < 0.2
     stamp = files[0].stat().st_mtime_ns
-    assert collect_sim_logs(tmp_path, cfg, DEFAULT_REPLAY) == files
+    assert collect_sim_logs(tmp_path, cfg, replay) == files
     assert files[0].stat().st_mtime_ns == stamp  # resumed: nothing rewritten
     with pytest.raises(ValueError, match="other settings"):
-        collect_sim_logs(tmp_path, replace(cfg, lateral=0.1), DEFAULT_REPLAY)
+        collect_sim_logs(tmp_path, replace(cfg, lateral=0.1), replay)
