@@ -19,7 +19,6 @@ loses at most one batch and resumes where it stopped.
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -28,14 +27,13 @@ from pathlib import Path
 import numpy as np
 
 from rtnav.configurations import ESTIMATE_ONLINE, Configuration, resolve
-from rtnav.envs.scenes import FAMILIES
-from rtnav.episode_pool import episode_pool
 from rtnav.kernels import pose2d
 from rtnav.learned_reliability import FeatureSchema
 from rtnav.policies.surrogate import SurrogatePolicy
 from rtnav.runner import RunnerConfig, run_batch
 from rtnav.settings import EvalSettings, make_engine
 from rtnav.tracker_features import FEATURE_SCHEMA_VERSION, decision_names
+from rtnav.train_reliability.batches import batches, check_families, claim
 from rtnav.train_reliability.rows import make_rows, write_rows
 
 PASSIVE = Configuration("online_passive", estimate=ESTIMATE_ONLINE)
@@ -58,10 +56,7 @@ class CollectConfig:
             raise ValueError("episodes and batch_episodes must be >= 1")
         if not self.families or not self.seeds or not self.configurations:
             raise ValueError("need at least one family, seed and configuration")
-        unknown = [f for f in self.families if f not in FAMILIES]
-        if unknown:
-            raise ValueError(f"unknown scene family {unknown[0]!r}; choose from "
-                             f"{', '.join(FAMILIES)}")  # fmt: skip
+        check_families(self.families)
         configurations(self.configurations)  # unknown names fail here
 
 
@@ -114,37 +109,29 @@ def collect(
     returns the rows files of this collection, old and new.
     """
     settings = settings or EvalSettings()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     record = {"collect": asdict(config), "settings": settings.to_dict(),
               "policy": getattr(policy, "name", "surrogate")}  # fmt: skip
-    meta = out / "collect.json"
-    if meta.exists() and json.loads(meta.read_text()) != json.loads(json.dumps(record)):
-        raise ValueError(f"{out} holds a collection with other settings; use a new directory")
-    meta.write_text(json.dumps(record, indent=2))
+    out = claim(out, record)
     configs = configurations(config.configurations)
     runner = RunnerConfig(batch_episodes=config.batch_episodes, block_chunks=config.block_chunks)
     engine = make_engine(settings, policy or SurrogatePolicy(), runner)
     engine.log_features = True  # before any block compiles
     sch = schema(settings)
     files = []
-    for family in config.families:
-        for seed in config.seeds:
-            pool, scenes = episode_pool(family, config.episodes, seed)
-            scene_of = {int(e.episode_id): int(e.scene_seed) for e in pool}
-            for b in range(0, len(pool), config.batch_episodes):
-                path = out / f"rows-{family}-{seed}-{b // config.batch_episodes:04d}.parquet"
-                files.append(path)
-                if path.exists():
-                    continue
-                t0 = time.perf_counter()
-                batch = pool[b : b + config.batch_episodes]
-                _, steps = run_batch(engine, batch, scenes, configs, b // config.batch_episodes)
-                cols = rows_from_steps(steps, family, scene_of, sch.names)
-                write_rows(path, make_rows(schema=sch, **cols))
-                if progress:
-                    progress(f"{path.name}: {len(cols['step'])} rows in "
-                             f"{time.perf_counter() - t0:.0f} s")  # fmt: skip
+    for path, family, index, batch, scenes in batches(
+        out, config.families, config.seeds, config.episodes, config.batch_episodes
+    ):
+        files.append(path)
+        if path.exists():
+            continue
+        t0 = time.perf_counter()
+        scene_of = {int(e.episode_id): int(e.scene_seed) for e in batch}
+        _, steps = run_batch(engine, batch, scenes, configs, index)
+        cols = rows_from_steps(steps, family, scene_of, sch.names)
+        write_rows(path, make_rows(schema=sch, **cols))
+        if progress:
+            progress(f"{path.name}: {len(cols['step'])} rows in "
+                     f"{time.perf_counter() - t0:.0f} s")  # fmt: skip
     return files
 
 

@@ -42,13 +42,12 @@ from rtnav.envs.episodes import Episode
 from rtnav.envs.lidar import LidarConfig, scan
 from rtnav.envs.logs.carmen_write import write_carmen
 from rtnav.envs.planning import nav_grid
-from rtnav.envs.scenes import FAMILIES
 from rtnav.envs.scenes.scene import Scene
 from rtnav.envs.world import build_world
-from rtnav.episode_pool import episode_pool
 from rtnav.learned_reliability import FeatureSchema
 from rtnav.log_replay import DEFAULT_REPLAY, ReplayConfig, replay_log
 from rtnav.tracker_features import FEATURE_SCHEMA_VERSION, decision_names
+from rtnav.train_reliability.batches import batches, check_families, claim
 from rtnav.train_reliability.rows import make_rows, write_rows
 
 CONFIG_NAME = "sim_log"
@@ -88,10 +87,7 @@ class SimLogConfig:
             raise ValueError("episodes, batch_episodes and cast_batch must be >= 1")
         if not self.families or not self.seeds:
             raise ValueError("need at least one family and seed")
-        unknown = [f for f in self.families if f not in FAMILIES]
-        if unknown:
-            raise ValueError(f"unknown scene family {unknown[0]!r}; choose from "
-                             f"{', '.join(FAMILIES)}")  # fmt: skip
+        check_families(self.families)
         if len(self.passes) < 2 or set(self.passes) - {"f", "r"}:
             raise ValueError(f"passes must be >= 2 letters of f/r, got {self.passes!r}")
         if not (self.step > 0 and self.dt > 0 and self.lateral >= 0):
@@ -202,39 +198,29 @@ def collect_sim_logs(
 ) -> list[Path]:
     """Simulates, replays and writes the rows into directory `out` (resuming: finished batch
     files are kept). Writes `collect.json` (the resolved settings); returns the rows files."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     replay_dict = json.loads(json.dumps(asdict(replay), default=str))
-    record = {"sim_logs": asdict(config), "replay": replay_dict}
-    meta = out / "collect.json"
-    if meta.exists() and json.loads(meta.read_text()) != json.loads(json.dumps(record)):
-        raise ValueError(f"{out} holds a collection with other settings; use a new directory")
-    meta.write_text(json.dumps(record, indent=2))
+    out = claim(out, {"sim_logs": asdict(config), "replay": replay_dict})
     replay = replace(replay, reader=replace(replay.reader, fov_deg=config.fov_deg))
     caster = Caster(config.lidar(replay.max_range), config.cast_batch)
     sch = schema(replay)
     files = []
-    for family in config.families:
-        for seed in config.seeds:
-            pool, scenes = episode_pool(family, config.episodes, seed)
-            for b in range(0, len(pool), config.batch_episodes):
-                path = out / f"rows-{family}-{seed}-{b // config.batch_episodes:04d}.parquet"
-                files.append(path)
-                if path.exists():
-                    continue
-                t0 = time.perf_counter()
-                parts = []
-                for ep in pool[b : b + config.batch_episodes]:
-                    part = _one_walk(ep, scenes[ep.scene_seed], family, config, replay, caster)
-                    if part is not None:
-                        parts.append(part)
-                if not parts:
-                    raise RuntimeError(f"{path.name}: no walk of this batch has a revisit")
-                cols = _concat(parts)
-                write_rows(path, make_rows(schema=sch, **cols))
-                if progress:
-                    progress(f"{path.name}: {len(cols['step'])} rows in "
-                             f"{time.perf_counter() - t0:.0f} s")  # fmt: skip
+    for path, family, _, batch, scenes in batches(
+        out, config.families, config.seeds, config.episodes, config.batch_episodes
+    ):
+        files.append(path)
+        if path.exists():
+            continue
+        t0 = time.perf_counter()
+        parts = [_one_walk(ep, scenes[ep.scene_seed], family, config, replay, caster)
+                 for ep in batch]  # fmt: skip
+        parts = [p for p in parts if p is not None]
+        if not parts:
+            raise RuntimeError(f"{path.name}: no walk of this batch has a revisit")
+        cols = _concat(parts)
+        write_rows(path, make_rows(schema=sch, **cols))
+        if progress:
+            progress(f"{path.name}: {len(cols['step'])} rows in "
+                     f"{time.perf_counter() - t0:.0f} s")  # fmt: skip
     return files
 
 

@@ -56,6 +56,13 @@ def _csv(text: str | None) -> tuple[str, ...] | None:
     return None if text is None else tuple(t.strip() for t in text.split(",") if t.strip())
 
 
+def _seeds(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(v) for v in _csv(text))
+    except ValueError:
+        raise ValueError(f"--seeds must be comma-separated integers, got {text!r}") from None
+
+
 def _checkpoint_dir(path: Path) -> Path:
     """A training run directory's checkpoint, or the checkpoint directory itself."""
     from rtnav.train_reliability.train import CHECKPOINT_DIR
@@ -83,10 +90,7 @@ def collect_command(
     from rtnav.settings import EvalSettings
     from rtnav.train_reliability.collect import CollectConfig, collect
 
-    try:
-        seed_list = tuple(int(v) for v in _csv(seeds))
-    except ValueError:
-        raise ValueError(f"--seeds must be comma-separated integers, got {seeds!r}") from None
+    seed_list = _seeds(seeds)
     cfg = CollectConfig(
         families=_csv(families), seeds=seed_list, episodes=episodes,
         batch_episodes=batch_episodes, configurations=_csv(configs),
@@ -118,10 +122,7 @@ def collect_logs_command(
     from rtnav.log_replay import DEFAULT_REPLAY
     from rtnav.train_reliability.sim_logs import SimLogConfig, collect_sim_logs
 
-    try:
-        seed_list = tuple(int(v) for v in _csv(seeds))
-    except ValueError:
-        raise ValueError(f"--seeds must be comma-separated integers, got {seeds!r}") from None
+    seed_list = _seeds(seeds)
     cfg = SimLogConfig(
         families=_csv(families), seeds=seed_list, episodes=episodes,
         batch_episodes=batch_episodes, passes=passes, num_beams=beams, fov_deg=fov,
