@@ -40,6 +40,7 @@ import numpy as np
 from rtnav.envs.bodies.kinematic import KinematicBody, KinematicConfig
 from rtnav.envs.episodes import Episode
 from rtnav.envs.lidar import LidarConfig, scan
+from rtnav.envs.logs import se2
 from rtnav.envs.logs.carmen_write import write_carmen
 from rtnav.envs.planning import nav_grid
 from rtnav.envs.scenes.scene import Scene
@@ -134,7 +135,7 @@ def walk(scene: Scene, episode: Episode, config: SimLogConfig, rng: np.random.Ge
         shifted = pts + rng.uniform(-config.lateral, config.lateral) * normal
         xy = np.where(np.asarray(free(shifted))[:, None], shifted, pts)
         jitter = _smooth(rng.normal(0.0, np.deg2rad(config.heading_jitter_deg) * 2, len(pts)), 4)
-        yaw = np.angle(np.exp(1j * (_smooth(tangent, 3) + jitter)))
+        yaw = se2.wrap(_smooth(tangent, 3) + jitter)
         out.append(np.concatenate([xy, yaw[:, None]], axis=-1))
     return np.concatenate(out)
 
@@ -176,7 +177,7 @@ def rows_from_replay(result, episode: Episode, family: str, names) -> dict:
     n = len(result.revisits)
     return dict(
         features=result.features[:, : len(names)],
-        bearing_error_deg=np.rad2deg(np.angle(np.exp(1j * db))),
+        bearing_error_deg=np.rad2deg(se2.wrap(db)),
         distance_error_m=np.abs(np.hypot(est[:, 0], est[:, 1]) - np.hypot(tru[:, 0], tru[:, 1])),
         episode_id=np.full(n, episode.episode_id),
         scene_seed=np.full(n, episode.scene_seed),
