@@ -7,8 +7,8 @@ tolerance). Per decision:
      accepted; a missing name is a ValueError naming it);
   2. normalise: (x - mean) / scale clipped to +-clip, NaN -> 0, plus one 0/1 missing indicator
      per column that had NaN in the training rows (`normalise`, shared with training);
-  3. an MLP (`ReliabilityMLP`, flax) gives one logit of P(bad) per head (pose, bearing,
-     distance);
+  3. an ensemble of MLPs (`ReliabilityMLP`, flax) gives one logit of P(bad) per head (pose,
+     bearing, distance): the members' mean;
   4. per-head Platt scaling: P(bad) = sigmoid(a z + b), reliability = 1 - P(bad).
 
 Checkpoints are orbax directories (`load_reliability`; the writer is
@@ -146,23 +146,27 @@ def normalise(norm: Normaliser, x: jax.Array) -> jax.Array:
 
 
 class ReliabilityMLP(nn.Module):
-    """Shared trunk, three logits of P(bad) (pose, bearing, distance): [B, D] -> [B, 3]."""
+    """Shared trunk, `outputs` logits: [B, D] -> [B, outputs]. The first three are P(bad) of
+    the heads (pose, bearing, distance); any others are the auxiliary targets training used
+    (error beyond other tolerances), unused at inference."""
 
     hidden: tuple[int, ...] = (64, 32)
+    outputs: int = 3
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         for width in self.hidden:
             x = nn.gelu(nn.Dense(width)(x))
-        return nn.Dense(3)(x)
+        return nn.Dense(self.outputs)(x)
 
 
 @struct.dataclass
 class LearnedReliability:
-    """Trained MLP + per-head Platt scaling (pytree; schema and MLP shape are static).
+    """Trained MLP ensemble + per-head Platt scaling (pytree; schema and shapes are static).
 
-    params: the flax parameter tree; platt_slope, platt_intercept: [3] (pose, bearing,
-    distance) mapping the MLP logit z to P(bad) = sigmoid(a z + b).
+    params: the flax parameter tree of `members` MLPs stacked on a leading axis [K, ...];
+    the ensemble's logit z of a head is the members' mean; platt_slope, platt_intercept: [3]
+    (pose, bearing, distance) map it to P(bad) = sigmoid(a z + b).
     """
 
     params: dict
@@ -171,14 +175,21 @@ class LearnedReliability:
     platt_intercept: jax.Array
     schema: FeatureSchema = struct.field(pytree_node=False)
     hidden: tuple[int, ...] = struct.field(pytree_node=False, default=(64, 32))
+    outputs: int = struct.field(pytree_node=False, default=3)
 
     name: ClassVar[str] = "learned_mlp"
 
+    @property
+    def members(self) -> int:
+        return int(jax.tree.leaves(self.params)[0].shape[0])
+
     def logits(self, features: jax.Array, names: tuple[str, ...]) -> jax.Array:
-        """Uncalibrated MLP logits of P(bad) [B, 3] (before Platt)."""
+        """Uncalibrated ensemble logits of P(bad) [B, 3] (before Platt)."""
         x = select_columns(jnp.asarray(features), tuple(names), self.schema.names)
         z = normalise(self.normaliser, x)
-        return ReliabilityMLP(self.hidden).apply({"params": self.params}, z)
+        net = ReliabilityMLP(self.hidden, self.outputs)
+        per_member = jax.vmap(lambda p: net.apply({"params": p}, z)[:, :3])(self.params)
+        return per_member.mean(axis=0)
 
     def score(self, features: jax.Array, names: tuple[str, ...]) -> jax.Array:
         """features [B, F] named by names -> reliabilities [B, 3] (pose, bearing, distance)."""
@@ -220,7 +231,12 @@ def checkpoint_meta(model: LearnedReliability, extra: dict | None = None) -> dic
         "format": CHECKPOINT_FORMAT,
         "format_version": CHECKPOINT_FORMAT_VERSION,
         "schema": model.schema.to_dict(),
-        "model": {"hidden": list(model.hidden), "clip": model.normaliser.clip},
+        "model": {
+            "hidden": list(model.hidden),
+            "clip": model.normaliser.clip,
+            "members": model.members,
+            "outputs": model.outputs,
+        },
         "array_digest": array_digest(checkpoint_tree(model)),
         **({"extra": extra} if extra else {}),
     }
@@ -239,6 +255,8 @@ def model_from_checkpoint(tree: dict, meta: dict) -> LearnedReliability:
         schema = FeatureSchema.from_dict(meta["schema"])
         hidden = tuple(int(h) for h in meta["model"]["hidden"])
         clip = float(meta["model"]["clip"])
+        members = meta["model"].get("members")  # absent: one unstacked MLP (older records)
+        outputs = int(meta["model"].get("outputs", 3))
         norm, platt = tree["normaliser"], tree["platt"]
     except (KeyError, TypeError, ValueError) as err:
         raise CheckpointError(f"reliability checkpoint record is incomplete: {err}") from None
@@ -246,8 +264,13 @@ def model_from_checkpoint(tree: dict, meta: dict) -> LearnedReliability:
         raise CheckpointError("reliability checkpoint schema record is inconsistent (fingerprint)")
     if array_digest(tree) != meta.get("array_digest"):
         raise CheckpointError("reliability checkpoint arrays do not match their digest (damaged)")
+    params = jax.tree.map(jnp.asarray, tree["params"])
+    if members is None:
+        params = jax.tree.map(lambda a: a[None], params)
+    elif jax.tree.leaves(params)[0].shape[0] != int(members):
+        raise CheckpointError("reliability checkpoint holds another number of members")
     model = LearnedReliability(
-        params=jax.tree.map(jnp.asarray, tree["params"]),
+        params=params,
         normaliser=Normaliser(
             mean=jnp.asarray(norm["mean"]),
             scale=jnp.asarray(norm["scale"]),
@@ -258,6 +281,7 @@ def model_from_checkpoint(tree: dict, meta: dict) -> LearnedReliability:
         platt_intercept=jnp.asarray(platt["intercept"]),
         schema=schema,
         hidden=hidden,
+        outputs=outputs,
     )
     if model.normaliser.mean.shape != (len(schema.names),):
         raise CheckpointError("reliability checkpoint normaliser does not match its schema")

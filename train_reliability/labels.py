@@ -32,3 +32,20 @@ def labels_from_errors(
     bad_b = b > bearing_bad_deg
     bad_d = d > distance_bad_m
     return np.stack([bad_b | bad_d, bad_b, bad_d], axis=-1)
+
+
+def training_targets(
+    bad: np.ndarray,
+    bearing_error_deg: np.ndarray,
+    distance_error_m: np.ndarray,
+    aux_bearing_deg: tuple[float, ...] = (),
+    aux_distance_m: tuple[float, ...] = (),
+) -> np.ndarray:
+    """The MLP's targets [N, 3 + A] float32: the three labels, then one auxiliary 0/1 target
+    per extra tolerance (|bearing error| > t deg, then |distance error| > t m). The extra
+    tolerances teach the trunk how far off an estimate is, not only which side of the label's
+    tolerance it lies (fewer rows are needed for the same ranking)."""
+    b = np.abs(np.asarray(bearing_error_deg, np.float64))[:, None]
+    d = np.abs(np.asarray(distance_error_m, np.float64))[:, None]
+    aux = [b > np.asarray(aux_bearing_deg, np.float64)[None], d > np.asarray(aux_distance_m)[None]]
+    return np.concatenate([np.asarray(bad, bool), *aux], axis=1).astype(np.float32)

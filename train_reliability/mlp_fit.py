@@ -1,11 +1,14 @@
-"""Fit the three-head reliability MLP (rtnav.learned_reliability.ReliabilityMLP) with optax.
+"""Fit the reliability MLP ensemble (rtnav.learned_reliability.ReliabilityMLP) with optax.
 
-Loss: episode-weighted binary cross-entropy of P(bad), averaged over the three heads. One
-jitted call per epoch runs a `lax.scan` over shuffled minibatches (the rows are padded to
-whole batches with zero-weight rows, so folds of similar size share one compiled epoch, and
-the compiled steps are cached across fits of the same shape); after each epoch the weighted
-loss on a validation split grouped by scene decides early stopping, and the best epoch's
-parameters are kept. Deterministic given the seed.
+Targets: the three labels (pose, bearing, distance) plus auxiliary ones (the error beyond
+other tolerances, `labels.training_targets`). Loss: episode-weighted binary cross-entropy,
+averaged over the targets. Each member of the ensemble is fitted on its own seed and its own
+validation split grouped by scene (members differ in initialisation, minibatch order and the
+scenes that stop them); one jitted call per epoch runs a `lax.scan` over shuffled minibatches
+(the rows are padded to whole batches with zero-weight rows, so folds of similar size share
+one compiled epoch, and the compiled steps are cached across fits of the same shape); after
+each epoch the weighted loss of the three labels on the validation split decides early
+stopping, and the best epoch's parameters are kept. Deterministic given the seed.
 """
 
 from __future__ import annotations
@@ -28,25 +31,38 @@ from rtnav.train_reliability.split import group_holdout
 class MLPConfig:
     """MLP shape and optimisation."""
 
-    # Defaults chosen on synthetic rows of 341 mostly uninformative columns (smaller and more
-    # decayed beat 128-64 there by ~0.01 AUROC); re-tune on collected rows.
+    # Shape and decay chosen on synthetic rows of 341 mostly uninformative columns (smaller
+    # and more decayed beat 128-64 there by ~0.01 AUROC); members, auxiliary targets and
+    # batch on collected rows (each bought ~0.01 held-out AUROC over one MLP of the labels).
     hidden: tuple[int, ...] = (64, 32)
     learning_rate: float = 1e-3  # AdamW
     weight_decay: float = 0.05  # decoupled (AdamW), per unit learning rate
-    batch_size: int = 2048  # large minibatches: few, wide steps are fast on CPU
-    max_epochs: int = 60
+    batch_size: int = 512
+    max_epochs: int = 200
     patience: int = 6  # epochs without a better validation loss before stopping
     val_fraction: float = 0.15  # rows (whole scenes) held out for early stopping
     clip: float = 8.0  # bound on standardised inputs
+    members: int = 3  # MLPs averaged (in logit space)
+    aux_bearing_deg: tuple[float, ...] = (10.0, 20.0, 45.0, 60.0, 90.0)
+    aux_distance_m: tuple[float, ...] = (0.25, 1.0, 2.0, 4.0)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+        for name in ("aux_bearing_deg", "aux_distance_m"):
+            object.__setattr__(self, name, tuple(float(t) for t in getattr(self, name)))
         if not self.hidden or min(self.hidden) < 1:
             raise ValueError(f"hidden widths must be positive, got {self.hidden}")
-        if self.batch_size < 1 or self.max_epochs < 1 or self.patience < 1:
-            raise ValueError("batch_size, max_epochs and patience must be >= 1")
+        if self.batch_size < 1 or self.max_epochs < 1 or self.patience < 1 or self.members < 1:
+            raise ValueError("batch_size, max_epochs, patience and members must be >= 1")
+        if min(self.aux_bearing_deg + self.aux_distance_m, default=1.0) <= 0:
+            raise ValueError("auxiliary tolerances must be > 0")
         if self.learning_rate <= 0 or self.weight_decay < 0 or self.clip <= 0:
             raise ValueError("learning_rate and clip must be > 0, weight_decay >= 0")
+
+    @property
+    def outputs(self) -> int:
+        """Logits per member: the three heads, then the auxiliary targets."""
+        return 3 + len(self.aux_bearing_deg) + len(self.aux_distance_m)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -82,11 +98,14 @@ def _optimiser(config: MLPConfig) -> optax.GradientTransformation:
 @lru_cache(maxsize=8)
 def _make_steps(config: MLPConfig, batch: int):
     """Jitted (epoch, val_loss) for this config and batch size, shared by every fit."""
-    model = ReliabilityMLP(config.hidden)
+    model = ReliabilityMLP(config.hidden, config.outputs)
     tx = _optimiser(config)
 
     def loss_fn(params, x, y, w):
         return _bce(model.apply({"params": params}, x), y, w)
+
+    def label_loss(params, x, y, w):
+        return _bce(model.apply({"params": params}, x)[:, :3], y[:, :3], w)
 
     @jax.jit
     def epoch(params, opt_state, key, x, y, w):
@@ -102,23 +121,22 @@ def _make_steps(config: MLPConfig, batch: int):
         (params, opt_state), losses = jax.lax.scan(body, (params, opt_state), idx)
         return params, opt_state, losses.mean()
 
-    return epoch, jax.jit(loss_fn)
+    return epoch, jax.jit(label_loss)
 
 
 _normalise = jax.jit(normalise)
 
 
 @lru_cache(maxsize=8)
-def _init(hidden: tuple[int, ...]):
-    return jax.jit(ReliabilityMLP(hidden).init)
+def _init(hidden: tuple[int, ...], outputs: int):
+    return jax.jit(ReliabilityMLP(hidden, outputs).init)
 
 
-def _inputs(norm: Normaliser, x, bad, w, multiple: int):
-    """Normalised inputs, labels and weights on the device, padded with zero-weight rows to a
-    multiple of `multiple` (NumPy padding: no per-shape compiles)."""
-    z = np.asarray(_normalise(norm, x))
+def _padded(z, y, w, multiple: int):
+    """Normalised inputs, targets and weights on the device, padded with zero-weight rows to
+    a multiple of `multiple` (NumPy padding: no per-shape compiles)."""
     pad = (-len(z)) % multiple
-    arrays = (z, np.asarray(bad, np.float32), np.asarray(w, np.float32))
+    arrays = (z, np.asarray(y, np.float32), np.asarray(w, np.float32))
     return tuple(
         jnp.asarray(np.concatenate([a, np.zeros((pad, *a.shape[1:]), np.float32)])) for a in arrays
     )
@@ -126,7 +144,8 @@ def _inputs(norm: Normaliser, x, bad, w, multiple: int):
 
 @dataclass
 class FittedMLP:
-    """params: flax tree; normaliser; history: per-epoch train/val loss, best epoch."""
+    """params: flax tree of the members stacked on a leading axis; normaliser; history: per
+    member, per-epoch train/val loss and best epoch."""
 
     params: dict
     normaliser: Normaliser
@@ -135,24 +154,46 @@ class FittedMLP:
 
 def fit_mlp(
     x: np.ndarray,
-    bad: np.ndarray,
+    targets: np.ndarray,
     weights: np.ndarray,
     groups: np.ndarray,
     config: MLPConfig,
     seed: int,
     progress: Callable[[str], None] | None = None,
 ) -> FittedMLP:
-    """x [N, F] features (NaN = missing), bad [N, 3] bool, weights [N], groups [N] scenes
-    (the early-stopping split holds out whole groups)."""
+    """x [N, F] features (NaN = missing); targets [N, config.outputs] 0/1 (the labels first,
+    `labels.training_targets`); weights [N]; groups [N] scenes (early-stopping splits hold
+    out whole groups). The normaliser is fitted on all of x, shared by the members."""
+    targets = np.asarray(targets, np.float32)
+    if targets.shape != (len(x), config.outputs):
+        raise ValueError(
+            f"targets must be [N, {config.outputs}] (3 labels + auxiliary), got {targets.shape}"
+        )
+    norm = fit_normaliser(x, config.clip)
+    z = np.asarray(_normalise(norm, x))
+    members = [
+        _fit_member(z, targets, weights, groups, config, seed * 7919 + m, progress)
+        for m in range(config.members)
+    ]
+    params = jax.tree.map(lambda *leaves: np.stack(leaves), *[p for p, _ in members])
+    history = {
+        "members": [h for _, h in members],
+        "best_epoch": [h["best_epoch"] for _, h in members],
+        "epochs_run": [h["epochs_run"] for _, h in members],
+        "best_val_loss": float(np.mean([h["best_val_loss"] for _, h in members])),
+    }
+    return FittedMLP(params=params, normaliser=norm, history=history)
+
+
+def _fit_member(z, targets, weights, groups, config, seed, progress):
     val = group_holdout(groups, config.val_fraction, seed)
     train = ~val
-    norm = fit_normaliser(x[train], config.clip)
     n_train = int(train.sum())
     batch = min(config.batch_size, 1 << math.ceil(math.log2(n_train)))  # small sets: one batch
-    zt, yt, wt = _inputs(norm, x[train], bad[train], weights[train], batch)
-    zv, yv, wv = _inputs(norm, x[val], bad[val], weights[val], 1024)
+    zt, yt, wt = _padded(z[train], targets[train], weights[train], batch)
+    zv, yv, wv = _padded(z[val], targets[val], weights[val], 1024)
     key_init, key_epochs = jax.random.split(jax.random.key(seed))
-    params = _init(config.hidden)(key_init, zt[:1])["params"]
+    params = _init(config.hidden, config.outputs)(key_init, zt[:1])["params"]
     opt_state = _optimiser(config).init(params)
     epoch, val_loss = _make_steps(config, batch)
 
@@ -178,7 +219,7 @@ def fit_mlp(
         rows_train=n_train,
         rows_val=int(val.sum()),
     )
-    return FittedMLP(params=jax.tree.map(np.asarray, best), normaliser=norm, history=history)
+    return jax.tree.map(np.asarray, best), history
 
 
 __all__ = ["FittedMLP", "MLPConfig", "fit_mlp", "fit_normaliser"]

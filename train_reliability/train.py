@@ -6,8 +6,8 @@
    grouped by scene; an MLP fitted on the other folds scores each fold, giving out-of-fold
    logits for every training row; Platt scaling per head is fitted on those (unweighted: the
    guard acts per decision, so calibration is per decision).
-3. The deployed MLP is fitted on all training rows (early stopping on a grouped split); the
-   out-of-fold Platt maps its logits (as scikit-learn's CalibratedClassifierCV with
+3. The deployed ensemble is fitted on all training rows (early stopping on grouped splits);
+   the out-of-fold Platt maps its logits (as scikit-learn's CalibratedClassifierCV with
    ensemble=False).
 4. The paper's threshold rule runs on the calibrated out-of-fold reliabilities.
 Sample weights balance episodes (each episode weighs the same in the loss).
@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rtnav.learned_reliability import LearnedReliability
-from rtnav.train_reliability.labels import HEADS
+from rtnav.train_reliability.labels import HEADS, training_targets
 from rtnav.train_reliability.metrics import head_metrics
 from rtnav.train_reliability.mlp_fit import MLPConfig, fit_mlp
 from rtnav.train_reliability.platt import apply_platt, fit_platt
@@ -143,6 +143,7 @@ def _model(fitted, slope, intercept, rows: Rows, config: TrainConfig) -> Learned
         platt_intercept=jnp.asarray(intercept, jnp.float32),
         schema=rows.schema,
         hidden=config.mlp.hidden,
+        outputs=config.mlp.outputs,
     )
 
 
@@ -167,6 +168,10 @@ def train(
     tr = rows.take(~test)
     groups = tr.scene_keys()
     weights = episode_weights(tr.episode_id)
+    targets = training_targets(
+        tr.bad, tr.bearing_error_deg, tr.distance_error_m,
+        config.mlp.aux_bearing_deg, config.mlp.aux_distance_m,
+    )  # fmt: skip
     folds = group_folds(groups, config.calibration_folds, config.seed)
     unit = np.ones(3, np.float32)
     oof = np.zeros((len(tr), 3), np.float32)
@@ -175,7 +180,7 @@ def train(
         fit_on, score_on = folds != f, folds == f
         say(f"fold {f + 1}/{config.calibration_folds}: {int(fit_on.sum())} rows")
         fitted = fit_mlp(
-            tr.features[fit_on], tr.bad[fit_on], weights[fit_on], groups[fit_on], config.mlp,
+            tr.features[fit_on], targets[fit_on], weights[fit_on], groups[fit_on], config.mlp,
             config.seed + 100 + f, progress,
         )  # fmt: skip
         fold_model = _model(fitted, unit, 0 * unit, tr, config)
@@ -183,7 +188,7 @@ def train(
         fold_history.append(fitted.history)
     slope, intercept = fit_platt(oof, tr.bad)
     say(f"final fit: {len(tr)} rows")
-    final = fit_mlp(tr.features, tr.bad, weights, groups, config.mlp, config.seed, progress)
+    final = fit_mlp(tr.features, targets, weights, groups, config.mlp, config.seed, progress)
     model = _model(final, slope, intercept, tr, config)
     p_oof = apply_platt(oof, slope, intercept)
     rule = paper_rule(1.0 - p_oof, tr.bad, tr.episode_id, config.rule)

@@ -32,7 +32,7 @@ and replay it as `rtnav logs replay` does (drifted odometry prior, one-shot regi
 against the nearest anchors of earlier passes): rows of the kind a real log's replay scores,
 one rows file per finished batch into --out; rerunning resumes."""
 
-TRAIN_HELP = """Train the MLP, calibrate it (Platt per head on grouped out-of-fold logits),
+TRAIN_HELP = """Train the MLP ensemble, calibrate it (Platt per head on grouped out-of-fold logits),
 apply the paper's threshold rule; write <out>/checkpoint, config.json and train_report.json."""
 
 EVAL_HELP = """Per head AUROC, AP, Brier, ECE and reliability diagrams on the run's held-out
@@ -146,8 +146,9 @@ def train_command(
     folds: int = typer.Option(None, help="grouped folds for the Platt cross-fit [default: 3]"),
     seed: int = typer.Option(None, help="seed of splits and training [default: 0]"),
     hidden: str = typer.Option(None, help="MLP hidden widths [default: 64,32]"),
-    max_epochs: int = typer.Option(None, help="epoch cap (early stopping decides) [default: 60]"),
-    batch_size: int = typer.Option(None, help="minibatch rows [default: 2048]"),
+    members: int = typer.Option(None, help="MLPs in the ensemble [default: 3]"),
+    max_epochs: int = typer.Option(None, help="epoch cap (early stopping decides) [default: 200]"),
+    batch_size: int = typer.Option(None, help="minibatch rows [default: 512]"),
     learning_rate: float = typer.Option(None, help="AdamW learning rate [default: 0.001]"),
     exclude: str = typer.Option(
         None,
@@ -167,6 +168,7 @@ def train_command(
         "calibration_folds": folds,
         "seed": seed,
         "mlp.hidden": None if hidden is None else [int(h) for h in _csv(hidden)],
+        "mlp.members": members,
         "mlp.max_epochs": max_epochs,
         "mlp.batch_size": batch_size,
         "mlp.learning_rate": learning_rate,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rtnav.train_reliability.labels import labels_from_errors
+from rtnav.train_reliability.labels import labels_from_errors, training_targets
 
 
 @pytest.mark.parametrize(
@@ -41,3 +41,22 @@ def test_nan_error_has_no_label():
 def test_shapes_must_match():
     with pytest.raises(ValueError, match="two \\[N\\] arrays"):
         labels_from_errors(np.zeros(3), np.zeros(4))
+
+
+def test_training_targets_hand_built():
+    """Labels first, then |bearing| beyond each extra tolerance, then |distance| beyond each."""
+    bearing = np.array([5.0, -25.0, 50.0, 30.0])
+    distance = np.array([0.1, 0.8, 0.3, 2.5])
+    bad = labels_from_errors(bearing, distance)
+    t = training_targets(bad, bearing, distance, (20.0, 45.0), (0.25, 1.0))
+    expected = np.array(
+        [
+            [0, 0, 0, 0, 0, 0, 0],
+            [1, 0, 1, 1, 0, 1, 0],
+            [1, 1, 0, 1, 1, 1, 0],
+            [1, 0, 1, 1, 0, 1, 1],
+        ],
+        np.float32,
+    )
+    np.testing.assert_array_equal(t, expected)
+    assert training_targets(bad, bearing, distance).shape == (4, 3)

@@ -218,6 +218,7 @@ def test_nan_free_model_round_trip(tmp_path):
 
     schema = FeatureSchema(("a", "b", "c"), "v1")
     params = ReliabilityMLP((4,)).init(jax.random.key(0), jnp.zeros((1, 3)))["params"]
+    params = jax.tree.map(lambda a: a[None], params)  # one member
     norm = Normaliser(
         mean=jnp.array([0.0, 1.0, 2.0]),
         scale=jnp.array([1.0, 2.0, 0.5]),
@@ -234,3 +235,53 @@ def test_nan_free_model_round_trip(tmp_path):
         np.asarray(loaded.score(x, schema.names)), np.asarray(model.score(x, schema.names))
     )
     assert loaded.normaliser.missing.shape == (0,)
+
+
+def _ensemble(members: int, outputs: int):
+    from rtnav.learned_reliability import Normaliser, ReliabilityMLP
+
+    schema = FeatureSchema(("a", "b"), "v1")
+    net = ReliabilityMLP((5,), outputs)
+    each = [net.init(jax.random.key(k), jnp.zeros((1, 2)))["params"] for k in range(members)]
+    norm = Normaliser(mean=jnp.zeros(2), scale=jnp.ones(2), missing=jnp.zeros((0,), jnp.int32))
+    model = LearnedReliability(
+        params=jax.tree.map(lambda *a: jnp.stack(a), *each), normaliser=norm,
+        platt_slope=jnp.ones(3), platt_intercept=jnp.zeros(3), schema=schema, hidden=(5,),
+        outputs=outputs,
+    )  # fmt: skip
+    return model, net, each, schema
+
+
+def test_ensemble_logits_are_the_members_mean_of_the_label_outputs(tmp_path):
+    """Members' logits computed one by one (auxiliary outputs dropped), averaged."""
+    model, net, each, schema = _ensemble(members=3, outputs=7)
+    x = np.random.default_rng(1).normal(size=(6, 2)).astype(np.float32)
+    one_by_one = [np.asarray(net.apply({"params": p}, x))[:, :3] for p in each]
+    np.testing.assert_allclose(
+        np.asarray(model.logits(x, schema.names)), np.mean(one_by_one, axis=0), rtol=1e-5, atol=1e-6
+    )
+    loaded = load_reliability(save_checkpoint(tmp_path / "m", model), schema)
+    assert loaded.members == 3 and loaded.outputs == 7
+    np.testing.assert_array_equal(
+        np.asarray(loaded.score(x, schema.names)), np.asarray(model.score(x, schema.names))
+    )
+
+
+def test_single_mlp_record_without_members_loads_unstacked():
+    """A record written before ensembles (no `members`, one unstacked MLP) still loads."""
+    from rtnav.learned_reliability import checkpoint_meta, checkpoint_tree, model_from_checkpoint
+
+    model, net, each, schema = _ensemble(members=1, outputs=3)
+    tree = checkpoint_tree(model)
+    tree["params"] = jax.tree.map(lambda a: a[0], tree["params"])
+    meta = checkpoint_meta(model)
+    for key in ("members", "outputs"):
+        del meta["model"][key]
+    from rtnav.learned_reliability import array_digest
+
+    meta["array_digest"] = array_digest(tree)
+    loaded = model_from_checkpoint(tree, meta)
+    x = np.random.default_rng(2).normal(size=(4, 2)).astype(np.float32)
+    np.testing.assert_allclose(
+        np.asarray(loaded.logits(x, schema.names)), np.asarray(net.apply({"params": each[0]}, x))
+    )

@@ -55,7 +55,8 @@ def test_train_from_file_writes_config_and_checkpoint(tmp_path, small_rows, smal
     resolved = json.loads((tmp_path / "run" / CONFIG_FILE).read_text())
     assert TrainConfig.from_dict(resolved["train"]) == cfg
     assert resolved["schema"]["version"] == "synthetic-1"
-    assert json.loads((tmp_path / "run" / REPORT_FILE).read_text())["final_fit"]["epochs_run"] <= 3
+    report = json.loads((tmp_path / "run" / REPORT_FILE).read_text())
+    assert max(report["final_fit"]["epochs_run"]) <= 3
     load_reliability(tmp_path / "run" / CHECKPOINT_DIR, small_rows.schema)
     with pytest.raises(ValueError, match="already exists"):
         train_from_file(path, tmp_path / "run", cfg)
