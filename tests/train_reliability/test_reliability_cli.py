@@ -93,3 +93,25 @@ def test_clear_errors(run, tmp_path, monkeypatch):
         app, ["reliability", "eval", "--rows", str(rows), "--run", str(tmp / "run")]
     )
     assert res.exit_code == 2 and "scikit-learn is not installed" in res.output
+
+
+def test_train_help_defaults_are_the_configs():
+    """The defaults `rtnav reliability train --help` states are MLPConfig's own."""
+    import re
+
+    import typer
+
+    from rtnav.train_reliability.mlp_fit import MLPConfig
+
+    train_cmd = typer.main.get_command(app).commands["reliability"].commands["train"]
+    stated = {
+        p.name: re.search(r"\[default: ([^\]]+)\]", p.help or "").group(1)
+        for p in train_cmd.params
+        if p.name in ("hidden", "members", "max_epochs", "batch_size", "learning_rate")
+    }
+    cfg = MLPConfig()
+    assert stated["hidden"] == ",".join(str(h) for h in cfg.hidden)
+    assert int(stated["members"]) == cfg.members
+    assert int(stated["max_epochs"]) == cfg.max_epochs
+    assert int(stated["batch_size"]) == cfg.batch_size
+    assert float(stated["learning_rate"]) == cfg.learning_rate
