@@ -1,8 +1,9 @@
 """Reliability model: training time on synthetic rows and offline threshold-sweep time.
 
 Training: `rtnav.train_reliability.train.train` with the default settings (3 grouped
-calibration folds + the final fit, each an ensemble of three 64-32 MLPs with auxiliary targets, early stopping, Platt, the paper's threshold
-rule with 1,000 episode bootstrap resamples) on `--rows` synthetic decisions of `--features`
+calibration folds + the final fit, each an ensemble of three 64-32 MLPs with auxiliary
+targets, early stopping, Platt, the paper's threshold rule with 1,000 episode bootstrap
+resamples) on `--rows` synthetic decisions of `--features`
 columns (341 = the tracker's decision feature count), timed end to end in this process
 including JIT compilation (the persistent compilation cache is not enabled). Sweep:
 `sweep.sweep` over `--triples` threshold triples (a cubic grid) and the same rows, by both of
