@@ -32,8 +32,9 @@ class MLPConfig:
     """MLP shape and optimisation."""
 
     # Shape and decay chosen on synthetic rows of 341 mostly uninformative columns (smaller
-    # and more decayed beat 128-64 there by ~0.01 AUROC); members, auxiliary targets and
-    # batch on collected rows (each bought ~0.01 held-out AUROC over one MLP of the labels).
+    # and more decayed beat 128-64 there by ~0.01 AUROC). On simulated-log rows, three members
+    # and the auxiliary targets each bought ~0.01 held-out AUROC over one MLP of the labels;
+    # batch 512 (vs 2048) trains small row sets for more steps at no loss.
     hidden: tuple[int, ...] = (64, 32)
     learning_rate: float = 1e-3  # AdamW
     weight_decay: float = 0.05  # decoupled (AdamW), per unit learning rate
