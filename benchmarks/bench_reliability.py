@@ -1,9 +1,10 @@
 """Reliability model: training time on synthetic rows and offline threshold-sweep time.
 
 Training: `rtnav.train_reliability.train.train` with the default settings (3 grouped
-calibration folds + the final fit, each an ensemble of three 64-32 MLPs with auxiliary
-targets, early stopping, Platt, the paper's threshold rule with 1,000 episode bootstrap
-resamples) on `--rows` synthetic decisions of `--features`
+calibration folds + the final fit, each three heads of boosted trees, or with `--model mlp`
+an ensemble of three 64-32 MLPs with auxiliary targets and early stopping; Platt, the paper's
+threshold rule with 1,000 episode bootstrap resamples) on `--rows` synthetic decisions of
+`--features`
 columns (341 = the tracker's decision feature count), timed end to end in this process
 including JIT compilation (the persistent compilation cache is not enabled). Sweep:
 `sweep.sweep` over `--triples` threshold triples (a cubic grid) and the same rows, by both of
@@ -22,7 +23,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 
 import numpy as np
 
@@ -36,6 +37,7 @@ def main() -> None:
     ap.add_argument("--triples", type=int, default=1000, help="threshold triples (a cube)")
     ap.add_argument("--repeats", type=int, default=3, help="warm sweep repeats")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--model", choices=("trees", "mlp"), default=None, help="model kind")
     ap.add_argument("--out", default=None, help="JSON path (default results/reliability_<be>.json)")
     args = ap.parse_args()
 
@@ -50,6 +52,8 @@ def main() -> None:
     rows = synthetic_rows(args.rows, args.features, seed=args.seed)
     t_data = time.perf_counter() - t0
     config = default_config()
+    if args.model is not None:
+        config = replace(config, model=args.model)
     t0 = time.perf_counter()
     result = train(rows, config)
     t_train = time.perf_counter() - t0

@@ -7,13 +7,16 @@ tolerance). Per decision:
      accepted; a missing name is a ValueError naming it);
   2. normalise: (x - mean) / scale clipped to +-clip, NaN -> 0, plus one 0/1 missing indicator
      per column that had NaN in the training rows (`normalise`, shared with training);
-  3. an ensemble of MLPs (`ReliabilityMLP`, flax) gives one logit of P(bad) per head (pose,
-     bearing, distance): the members' mean;
+  3. a logit of P(bad) per head (pose, bearing, distance) from one of two model kinds:
+     "trees", gradient-boosted trees (`rtnav.boosted_trees`, the paper's model type, fitted in
+     JAX), which read the raw columns (NaN routed by each split); or "mlp", an ensemble of MLPs
+     (`ReliabilityMLP`, flax) on the normalised inputs, the members' mean;
   4. per-head Platt scaling: P(bad) = sigmoid(a z + b), reliability = 1 - P(bad).
 
 Checkpoints are orbax directories (`load_reliability`; the writer is
-rtnav.train_reliability.checkpoint): an array tree (MLP parameters, normaliser, Platt) and a
-JSON record of the format, the feature schema (names + version string), the MLP shape and a
+rtnav.train_reliability.checkpoint): an array tree (trees, or MLP parameters and normaliser;
+Platt) and a JSON record of the format, the feature schema (names + version string), the
+model kind and shape and a
 SHA-256 digest of the arrays, so a checkpoint of another schema or a damaged one fails with
 `SchemaMismatch` / `CheckpointError` instead of scoring garbage. This module must not import
 rtnav.train_reliability (dependencies point one way): training imports the MLP and the
@@ -26,7 +29,6 @@ import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import ClassVar
 
 import flax.linen as nn
 import jax
@@ -34,6 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from rtnav.boosted_trees import TreeEnsemble, raw_scores
 from rtnav.tracker_features import FEATURE_SCHEMA_VERSION
 
 TRACKER_FEATURES_VERSION = FEATURE_SCHEMA_VERSION
@@ -162,30 +165,45 @@ class ReliabilityMLP(nn.Module):
 
 @struct.dataclass
 class LearnedReliability:
-    """Trained MLP ensemble + per-head Platt scaling (pytree; schema and shapes are static).
+    """Trained trees or MLP ensemble + per-head Platt scaling (pytree; schema and shapes are
+    static).
 
-    params: the flax parameter tree of `members` MLPs stacked on a leading axis [K, ...];
-    the ensemble's logit z of a head is the members' mean; platt_slope, platt_intercept: [3]
-    (pose, bearing, distance) map it to P(bad) = sigmoid(a z + b).
+    trees: a TreeEnsemble of the three heads (kind "trees"; params and normaliser None), or
+    None and params: the flax parameter tree of `members` MLPs stacked on a leading axis
+    [K, ...] (kind "mlp"; the ensemble's logit z of a head is the members' mean);
+    platt_slope, platt_intercept: [3] (pose, bearing, distance) map z to
+    P(bad) = sigmoid(a z + b).
     """
 
-    params: dict
-    normaliser: Normaliser
+    params: dict | None
+    normaliser: Normaliser | None
     platt_slope: jax.Array
     platt_intercept: jax.Array
     schema: FeatureSchema = struct.field(pytree_node=False)
     hidden: tuple[int, ...] = struct.field(pytree_node=False, default=(64, 32))
     outputs: int = struct.field(pytree_node=False, default=3)
+    trees: TreeEnsemble | None = None
 
-    name: ClassVar[str] = "learned_mlp"
+    @property
+    def kind(self) -> str:
+        return "mlp" if self.trees is None else "trees"
+
+    @property
+    def name(self) -> str:
+        return f"learned_{self.kind}"
 
     @property
     def members(self) -> int:
+        """MLPs in the ensemble (0 for trees)."""
+        if self.params is None:
+            return 0
         return int(jax.tree.leaves(self.params)[0].shape[0])
 
     def logits(self, features: jax.Array, names: tuple[str, ...]) -> jax.Array:
-        """Uncalibrated ensemble logits of P(bad) [B, 3] (before Platt)."""
+        """Uncalibrated logits of P(bad) [B, 3] (before Platt)."""
         x = select_columns(jnp.asarray(features), tuple(names), self.schema.names)
+        if self.trees is not None:
+            return raw_scores(self.trees, x)
         z = normalise(self.normaliser, x)
         net = ReliabilityMLP(self.hidden, self.outputs)
         per_member = jax.vmap(lambda p: net.apply({"params": p}, z)[:, :3])(self.params)
@@ -199,19 +217,25 @@ class LearnedReliability:
 
 # ----------------------------------------------------------------------------- checkpoints
 def checkpoint_tree(model: LearnedReliability) -> dict:
-    """The arrays a checkpoint stores, as NumPy. The missing-indicator columns are stored as
-    an int8 mask [F] (orbax cannot store the empty index array of a NaN-free training set)."""
-    mask = np.zeros(model.normaliser.mean.shape[0], np.int8)
-    mask[np.asarray(model.normaliser.missing)] = 1
-    tree = {
-        "params": model.params,
-        "normaliser": {
+    """The arrays a checkpoint stores, as NumPy. For an MLP, the missing-indicator columns are
+    stored as an int8 mask [F] (orbax cannot store the empty index array of a NaN-free
+    training set); for trees, the TreeEnsemble's fields."""
+    tree = {"platt": {"slope": model.platt_slope, "intercept": model.platt_intercept}}
+    if model.trees is not None:
+        t = model.trees
+        tree["trees"] = {
+            "feature": t.feature, "threshold": t.threshold,
+            "nan_right": np.asarray(t.nan_right).astype(np.int8), "leaf": t.leaf, "base": t.base,
+        }  # fmt: skip
+    else:
+        mask = np.zeros(model.normaliser.mean.shape[0], np.int8)
+        mask[np.asarray(model.normaliser.missing)] = 1
+        tree["params"] = model.params
+        tree["normaliser"] = {
             "mean": model.normaliser.mean,
             "scale": model.normaliser.scale,
             "missing_mask": mask,
-        },
-        "platt": {"slope": model.platt_slope, "intercept": model.platt_intercept},
-    }
+        }
     return jax.tree.map(np.asarray, tree)
 
 
@@ -227,19 +251,67 @@ def array_digest(tree: dict) -> str:
 
 def checkpoint_meta(model: LearnedReliability, extra: dict | None = None) -> dict:
     """The JSON record stored beside the arrays."""
-    return {
-        "format": CHECKPOINT_FORMAT,
-        "format_version": CHECKPOINT_FORMAT_VERSION,
-        "schema": model.schema.to_dict(),
-        "model": {
+    if model.trees is not None:
+        shape = {"kind": "trees", "trees": model.trees.trees, "depth": model.trees.depth}
+    else:
+        shape = {
+            "kind": "mlp",
             "hidden": list(model.hidden),
             "clip": model.normaliser.clip,
             "members": model.members,
             "outputs": model.outputs,
-        },
+        }
+    return {
+        "format": CHECKPOINT_FORMAT,
+        "format_version": CHECKPOINT_FORMAT_VERSION,
+        "schema": model.schema.to_dict(),
+        "model": shape,
         "array_digest": array_digest(checkpoint_tree(model)),
         **({"extra": extra} if extra else {}),
     }
+
+
+def _trees_from(tree: dict, meta: dict, n_features: int) -> TreeEnsemble:
+    t = tree["trees"]
+    ens = TreeEnsemble(
+        feature=jnp.asarray(t["feature"], jnp.int32),
+        threshold=jnp.asarray(t["threshold"], jnp.float32),
+        nan_right=jnp.asarray(np.asarray(t["nan_right"]) != 0),
+        leaf=jnp.asarray(t["leaf"], jnp.float32),
+        base=jnp.asarray(t["base"], jnp.float32),
+    )
+    internal, leaves = ens.feature.shape[-1], ens.leaf.shape[-1]
+    ok = (
+        ens.feature.shape == ens.threshold.shape == ens.nan_right.shape
+        and ens.feature.shape[:2] == ens.leaf.shape[:2] == (3, int(meta["trees"]))
+        and leaves == 1 << int(meta["depth"]) and internal == leaves - 1
+        and ens.base.shape == (3,)
+        and 0 <= int(np.min(t["feature"])) and int(np.max(t["feature"])) < n_features
+    )  # fmt: skip
+    if not ok:
+        raise CheckpointError("reliability checkpoint trees do not match their record")
+    return ens
+
+
+def _mlp_from(tree: dict, meta: dict) -> dict:
+    hidden = tuple(int(h) for h in meta["hidden"])
+    members = meta.get("members")  # absent: one unstacked MLP (older records)
+    params = jax.tree.map(jnp.asarray, tree["params"])
+    if members is None:
+        params = jax.tree.map(lambda a: a[None], params)
+    elif jax.tree.leaves(params)[0].shape[0] != int(members):
+        raise CheckpointError("reliability checkpoint holds another number of members")
+    norm = tree["normaliser"]
+    normaliser = Normaliser(
+        mean=jnp.asarray(norm["mean"]),
+        scale=jnp.asarray(norm["scale"]),
+        missing=jnp.asarray(np.flatnonzero(np.asarray(norm["missing_mask"])), jnp.int32),
+        clip=float(meta["clip"]),
+    )
+    return {
+        "params": params, "normaliser": normaliser, "hidden": hidden,
+        "outputs": int(meta.get("outputs", 3)),
+    }  # fmt: skip
 
 
 def model_from_checkpoint(tree: dict, meta: dict) -> LearnedReliability:
@@ -253,37 +325,35 @@ def model_from_checkpoint(tree: dict, meta: dict) -> LearnedReliability:
         )
     try:
         schema = FeatureSchema.from_dict(meta["schema"])
-        hidden = tuple(int(h) for h in meta["model"]["hidden"])
-        clip = float(meta["model"]["clip"])
-        members = meta["model"].get("members")  # absent: one unstacked MLP (older records)
-        outputs = int(meta["model"].get("outputs", 3))
-        norm, platt = tree["normaliser"], tree["platt"]
-    except (KeyError, TypeError, ValueError) as err:
+        shape = meta["model"]
+        kind = shape.get("kind", "mlp")  # records before trees existed are MLPs
+        platt = tree["platt"]
+    except (KeyError, TypeError, ValueError, AttributeError) as err:
         raise CheckpointError(f"reliability checkpoint record is incomplete: {err}") from None
+    if kind not in ("mlp", "trees"):
+        raise CheckpointError(f"reliability checkpoint holds an unknown model kind {kind!r}")
     if schema.fingerprint() != meta["schema"].get("fingerprint"):
         raise CheckpointError("reliability checkpoint schema record is inconsistent (fingerprint)")
     if array_digest(tree) != meta.get("array_digest"):
         raise CheckpointError("reliability checkpoint arrays do not match their digest (damaged)")
-    params = jax.tree.map(jnp.asarray, tree["params"])
-    if members is None:
-        params = jax.tree.map(lambda a: a[None], params)
-    elif jax.tree.leaves(params)[0].shape[0] != int(members):
-        raise CheckpointError("reliability checkpoint holds another number of members")
+    try:
+        if kind == "trees":
+            parts = {
+                "params": None,
+                "normaliser": None,
+                "trees": _trees_from(tree, shape, len(schema.names)),
+            }
+        else:
+            parts = _mlp_from(tree, shape)
+    except (KeyError, TypeError, ValueError) as err:
+        raise CheckpointError(f"reliability checkpoint record is incomplete: {err}") from None
     model = LearnedReliability(
-        params=params,
-        normaliser=Normaliser(
-            mean=jnp.asarray(norm["mean"]),
-            scale=jnp.asarray(norm["scale"]),
-            missing=jnp.asarray(np.flatnonzero(np.asarray(norm["missing_mask"])), jnp.int32),
-            clip=clip,
-        ),
         platt_slope=jnp.asarray(platt["slope"]),
         platt_intercept=jnp.asarray(platt["intercept"]),
         schema=schema,
-        hidden=hidden,
-        outputs=outputs,
+        **parts,
     )
-    if model.normaliser.mean.shape != (len(schema.names),):
+    if model.normaliser is not None and model.normaliser.mean.shape != (len(schema.names),):
         raise CheckpointError("reliability checkpoint normaliser does not match its schema")
     return model
 

@@ -3,12 +3,15 @@
 1. Held-out test rows (kept out of everything below, for `rtnav reliability eval`): every
    row of `test_families`, plus a `test_scene_fraction` of the other scenes (grouped).
 2. Calibration by cross-fitting: the training rows are cut into `calibration_folds` folds
-   grouped by scene; an MLP fitted on the other folds scores each fold, giving out-of-fold
+   grouped by scene; a model fitted on the other folds scores each fold, giving out-of-fold
    logits for every training row; Platt scaling per head is fitted on those (unweighted: the
    guard acts per decision, so calibration is per decision).
-3. The deployed ensemble is fitted on all training rows (early stopping on grouped splits);
-   the out-of-fold Platt maps its logits (as scikit-learn's CalibratedClassifierCV with
-   ensemble=False).
+3. The deployed model is fitted on all training rows; the out-of-fold Platt maps its logits
+   (as scikit-learn's CalibratedClassifierCV with ensemble=False).
+The model kind (`TrainConfig.model`): "trees", gradient-boosted trees fitted in JAX
+(`gbdt_fit`, the default: the paper's model type, which ranked held-out rows better than the
+MLP on every collected set), or "mlp", the MLP ensemble (`mlp_fit`, early stopping on grouped
+splits, auxiliary targets).
 4. The paper's threshold rule runs on the calibrated out-of-fold reliabilities.
 Sample weights balance episodes (each episode weighs the same in the loss).
 """
@@ -25,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rtnav.learned_reliability import LearnedReliability
+from rtnav.train_reliability.gbdt_fit import TreesConfig, fit_trees
 from rtnav.train_reliability.labels import HEADS, training_targets
 from rtnav.train_reliability.metrics import head_metrics
 from rtnav.train_reliability.mlp_fit import MLPConfig, fit_mlp
@@ -42,12 +46,15 @@ from rtnav.train_reliability.thresholds import RuleConfig, paper_rule, without_c
 CHECKPOINT_DIR = "checkpoint"
 CONFIG_FILE = "config.json"
 REPORT_FILE = "train_report.json"
+MODEL_KINDS = ("trees", "mlp")
 
 
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything a training run depends on (written as config.json beside the checkpoint)."""
 
+    model: str = "trees"  # "trees" or "mlp"
+    trees: TreesConfig = field(default_factory=TreesConfig)
     mlp: MLPConfig = field(default_factory=MLPConfig)
     rule: RuleConfig = field(default_factory=RuleConfig)
     calibration_folds: int = 3
@@ -62,6 +69,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "test_families", tuple(self.test_families))
         object.__setattr__(self, "exclude_columns", tuple(str(c) for c in self.exclude_columns))
+        if self.model not in MODEL_KINDS:
+            raise ValueError(f"model must be one of {MODEL_KINDS}, got {self.model!r}")
         if self.calibration_folds < 2:
             raise ValueError(f"calibration_folds must be >= 2, got {self.calibration_folds}")
         if not 0.0 <= self.test_scene_fraction < 1.0:
@@ -79,7 +88,7 @@ class TrainConfig:
     def from_dict(cls, d: dict) -> TrainConfig:
         """From to_dict()'s layout (or a TOML file's); unknown keys are a ValueError."""
         d = dict(d)
-        sub = {"mlp": MLPConfig, "rule": RuleConfig}
+        sub = {"trees": TreesConfig, "mlp": MLPConfig, "rule": RuleConfig}
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(d) - known)
         if unknown:
@@ -99,8 +108,8 @@ def default_config() -> TrainConfig:
 
 
 def load_config(path: str | Path | None, overrides: dict | None = None) -> TrainConfig:
-    """TrainConfig from an optional TOML file ([mlp], [rule] tables) and flat overrides
-    (None values ignored; keys `mlp.x` / `rule.x` reach the tables)."""
+    """TrainConfig from an optional TOML file ([trees], [mlp], [rule] tables) and flat
+    overrides (None values ignored; keys `trees.x` / `mlp.x` / `rule.x` reach the tables)."""
     d = default_config().to_dict()
     if path is not None:
         with open(path, "rb") as f:
@@ -136,14 +145,37 @@ def held_out_mask(rows: Rows, config: TrainConfig) -> np.ndarray:
 
 
 def _model(fitted, slope, intercept, rows: Rows, config: TrainConfig) -> LearnedReliability:
+    platt = {
+        "platt_slope": jnp.asarray(slope, jnp.float32),
+        "platt_intercept": jnp.asarray(intercept, jnp.float32),
+        "schema": rows.schema,
+    }
+    if config.model == "trees":
+        return LearnedReliability(params=None, normaliser=None, trees=fitted.ensemble, **platt)
     return LearnedReliability(
         params=jax.tree.map(jnp.asarray, fitted.params),
         normaliser=fitted.normaliser,
-        platt_slope=jnp.asarray(slope, jnp.float32),
-        platt_intercept=jnp.asarray(intercept, jnp.float32),
-        schema=rows.schema,
         hidden=config.mlp.hidden,
         outputs=config.mlp.outputs,
+        **platt,
+    )
+
+
+def _fit(tr: Rows, on: np.ndarray | None, config: TrainConfig, seed: int, progress):
+    """The configured model kind fitted on the training rows `on` (None: all)."""
+    on = np.ones(len(tr), bool) if on is None else on
+    weights = episode_weights(tr.episode_id)
+    groups = tr.scene_keys()
+    if config.model == "trees":
+        return fit_trees(
+            tr.features[on], tr.bad[on], weights[on], groups[on], config.trees, seed, progress
+        )
+    targets = training_targets(
+        tr.bad, tr.bearing_error_deg, tr.distance_error_m,
+        config.mlp.aux_bearing_deg, config.mlp.aux_distance_m,
+    )  # fmt: skip
+    return fit_mlp(
+        tr.features[on], targets[on], weights[on], groups[on], config.mlp, seed, progress
     )
 
 
@@ -158,7 +190,7 @@ class TrainResult:
 def train(
     rows: Rows, config: TrainConfig | None = None, progress: Callable[[str], None] | None = None
 ) -> TrainResult:
-    """Held-out split, cross-fitted Platt, final MLP, threshold rule (module docstring)."""
+    """Held-out split, cross-fitted Platt, final model, threshold rule (module docstring)."""
     config = config or default_config()
     say = progress or (lambda _msg: None)
     fingerprint = rows_fingerprint(rows)  # of the rows as given: `eval` checks it
@@ -167,11 +199,6 @@ def train(
     test = held_out_mask(rows, config)
     tr = rows.take(~test)
     groups = tr.scene_keys()
-    weights = episode_weights(tr.episode_id)
-    targets = training_targets(
-        tr.bad, tr.bearing_error_deg, tr.distance_error_m,
-        config.mlp.aux_bearing_deg, config.mlp.aux_distance_m,
-    )  # fmt: skip
     folds = group_folds(groups, config.calibration_folds, config.seed)
     unit = np.ones(3, np.float32)
     oof = np.zeros((len(tr), 3), np.float32)
@@ -179,20 +206,18 @@ def train(
     for f in range(config.calibration_folds):
         fit_on, score_on = folds != f, folds == f
         say(f"fold {f + 1}/{config.calibration_folds}: {int(fit_on.sum())} rows")
-        fitted = fit_mlp(
-            tr.features[fit_on], targets[fit_on], weights[fit_on], groups[fit_on], config.mlp,
-            config.seed + 100 + f, progress,
-        )  # fmt: skip
+        fitted = _fit(tr, fit_on, config, config.seed + 100 + f, progress)
         fold_model = _model(fitted, unit, 0 * unit, tr, config)
         oof[score_on] = predict_logits(fold_model, tr.features[score_on])
         fold_history.append(fitted.history)
     slope, intercept = fit_platt(oof, tr.bad)
     say(f"final fit: {len(tr)} rows")
-    final = fit_mlp(tr.features, targets, weights, groups, config.mlp, config.seed, progress)
+    final = _fit(tr, None, config, config.seed, progress)
     model = _model(final, slope, intercept, tr, config)
     p_oof = apply_platt(oof, slope, intercept)
     rule = paper_rule(1.0 - p_oof, tr.bad, tr.episode_id, config.rule)
     report = {
+        "model": model.kind,
         "rows": {
             "total": len(rows), "train": len(tr), "test": int(test.sum()),
             "fingerprint": fingerprint, "train_scenes": int(len(np.unique(groups))),
@@ -245,6 +270,7 @@ def train_from_file(
 
 __all__ = [
     "CHECKPOINT_DIR",
+    "MODEL_KINDS",
     "CONFIG_FILE",
     "REPORT_FILE",
     "TrainConfig",

@@ -14,8 +14,8 @@ import typer
 from rtnav.cli.errors import user_errors
 
 app = typer.Typer(
-    help="The learned reliability model: collect rows, train (MLP + Platt), evaluate, sweep "
-    "thresholds.",
+    help="The learned reliability model: collect rows, train (boosted trees or MLP + Platt), "
+    "evaluate, sweep thresholds.",
     no_args_is_help=True,
 )
 
@@ -32,8 +32,9 @@ and replay it as `rtnav logs replay` does (drifted odometry prior, one-shot regi
 against the nearest anchors of earlier passes): rows of the kind a real log's replay scores,
 one rows file per finished batch into --out; rerunning resumes."""
 
-TRAIN_HELP = """Train the MLP ensemble, calibrate it (Platt per head on grouped out-of-fold logits),
-apply the paper's threshold rule; write <out>/checkpoint, config.json and train_report.json."""
+TRAIN_HELP = """Train the model (gradient-boosted trees fitted in JAX, or the MLP ensemble),
+calibrate it (Platt per head on grouped out-of-fold logits), apply the paper's threshold rule; write
+<out>/checkpoint, config.json and train_report.json."""
 
 EVAL_HELP = """Per head AUROC, AP, Brier, ECE and reliability diagrams on the run's held-out
 rows (held-out scenes, each held-out family), beside the HistGradientBoosting anchor."""
@@ -138,7 +139,12 @@ def collect_logs_command(
 def train_command(
     rows: Path = typer.Option(..., help=ROWS_HELP),
     out: Path = typer.Option(Path("runs/reliability"), help="run directory to write"),
-    config: Path = typer.Option(None, help="TOML file of training settings ([mlp], [rule])"),
+    config: Path = typer.Option(
+        None, help="TOML file of training settings ([trees], [mlp], [rule])"
+    ),
+    model: str = typer.Option(None, help="model kind: trees or mlp [default: trees]"),
+    trees: int = typer.Option(None, help="boosted trees per head [default: 200]"),
+    depth: int = typer.Option(None, help="depth of each tree [default: 6]"),
     test_families: str = typer.Option(None, help="comma-separated families held out entirely"),
     test_scene_fraction: float = typer.Option(
         None, help="fraction of the other scenes held out for eval [default: 0.2]"
@@ -167,6 +173,9 @@ def train_command(
         "test_scene_fraction": test_scene_fraction,
         "calibration_folds": folds,
         "seed": seed,
+        "model": model,
+        "trees.max_trees": trees,
+        "trees.depth": depth,
         "mlp.hidden": None if hidden is None else [int(h) for h in _csv(hidden)],
         "mlp.members": members,
         "mlp.max_epochs": max_epochs,
@@ -178,7 +187,8 @@ def train_command(
     result = train_from_file(rows, out, cfg, progress=_say, overwrite=overwrite)
     rep = result.report
     typer.echo(
-        f"trained on {rep['rows']['train']} rows ({rep['rows']['train_scenes']} scenes), "
+        f"trained {rep['model']} on {rep['rows']['train']} rows "
+        f"({rep['rows']['train_scenes']} scenes), "
         f"{rep['rows']['test']} held out; wrote {out}"
     )
     for h in HEADS:

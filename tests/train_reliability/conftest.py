@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 
+from rtnav.train_reliability.gbdt_fit import TreesConfig
 from rtnav.train_reliability.mlp_fit import MLPConfig
 from rtnav.train_reliability.synthetic import synthetic_rows
 from rtnav.train_reliability.thresholds import RuleConfig
@@ -15,7 +16,9 @@ FAMILIES = ("office", "home", "warehouse", "aliased")
 
 @pytest.fixture(scope="session")
 def small_config() -> TrainConfig:
+    """The MLP kind (the tests of its ensemble, normaliser and checkpoints use it)."""
     return TrainConfig(
+        model="mlp",
         mlp=MLPConfig(
             hidden=(32,),
             batch_size=512,
@@ -41,3 +44,17 @@ def small_rows():
 @pytest.fixture(scope="session")
 def trained(small_rows, small_config):
     return train(small_rows, small_config)
+
+
+@pytest.fixture(scope="session")
+def small_trees_config(small_config) -> TrainConfig:
+    """small_config with the trees kind: 40 trees of depth 3."""
+    from dataclasses import replace
+
+    trees = TreesConfig(max_trees=40, depth=3, learning_rate=0.2, bins=32)
+    return replace(small_config, model="trees", trees=trees)
+
+
+@pytest.fixture(scope="session")
+def trained_trees(small_rows, small_trees_config):
+    return train(small_rows, small_trees_config)

@@ -96,19 +96,26 @@ def test_clear_errors(run, tmp_path, monkeypatch):
 
 
 def test_train_help_defaults_are_the_configs():
-    """The defaults `rtnav reliability train --help` states are MLPConfig's own."""
+    """The defaults `rtnav reliability train --help` states are the configs' own."""
     import re
 
     import typer
 
+    from rtnav.train_reliability.gbdt_fit import TreesConfig
     from rtnav.train_reliability.mlp_fit import MLPConfig
+    from rtnav.train_reliability.train import TrainConfig
 
     train_cmd = typer.main.get_command(app).commands["reliability"].commands["train"]
     stated = {
         p.name: re.search(r"\[default: ([^\]]+)\]", p.help or "").group(1)
         for p in train_cmd.params
-        if p.name in ("hidden", "members", "max_epochs", "batch_size", "learning_rate")
+        if p.name
+        in ("hidden", "members", "max_epochs", "batch_size", "learning_rate", "model", "trees")
+        + ("depth",)
     }
+    assert stated["model"] == TrainConfig().model
+    assert int(stated["trees"]) == TreesConfig().max_trees
+    assert int(stated["depth"]) == TreesConfig().depth
     cfg = MLPConfig()
     assert stated["hidden"] == ",".join(str(h) for h in cfg.hidden)
     assert int(stated["members"]) == cfg.members
