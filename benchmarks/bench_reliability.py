@@ -42,7 +42,7 @@ def main() -> None:
     args = ap.parse_args()
 
     from rtnav.train_reliability.metrics import head_metrics
-    from rtnav.train_reliability.predict import predict_reliability
+    from rtnav.train_reliability.predict import predict_p_bad, predict_reliability
     from rtnav.train_reliability.sweep import sweep, threshold_grid
     from rtnav.train_reliability.synthetic import synthetic_rows
     from rtnav.train_reliability.train import default_config, train
@@ -58,9 +58,9 @@ def main() -> None:
     result = train(rows, config)
     t_train = time.perf_counter() - t0
     held = rows.take(result.test)
-    r_held = predict_reliability(result.model, held.features, rows.schema.names)
+    p_held = predict_p_bad(result.model, held.features, rows.schema.names)
     quality = {
-        h: {k: head_metrics(1 - r_held[:, i], held.bad[:, i])[k] for k in ("auroc", "ece")}
+        h: {k: head_metrics(p_held[:, i], held.bad[:, i])[k] for k in ("auroc", "ece")}
         for i, h in enumerate(("pose", "bearing", "distance"))
     }
     print(f"train: {t_train:.1f} s on {result.report['rows']['train']} rows", flush=True)
@@ -99,8 +99,9 @@ def main() -> None:
                 "synthetic_data_s": t_data,
                 "rows_train": result.report["rows"]["train"],
                 "rows_held_out": result.report["rows"]["test"],
-                "epochs_final": result.report["final_fit"]["epochs_run"],
-                "epochs_folds": [f["epochs_run"] for f in result.report["fold_fits"]],
+                "model": result.report["model"],
+                "final_fit": result.report["final_fit"],
+                "fold_fits": result.report["fold_fits"],
                 "target_s": 120.0,
                 "held_out_synthetic": quality,
             },

@@ -214,6 +214,12 @@ class LearnedReliability:
         z = self.logits(features, names)
         return jax.nn.sigmoid(-(self.platt_slope * z + self.platt_intercept))
 
+    def p_bad(self, features: jax.Array, names: tuple[str, ...]) -> jax.Array:
+        """Calibrated P(bad) [B, 3] = 1 - score, computed directly: in float32, 1 - score
+        rounds every P(bad) below ~6e-8 to 0, and those ties would blur rankings."""
+        z = self.logits(features, names)
+        return jax.nn.sigmoid(self.platt_slope * z + self.platt_intercept)
+
 
 # ----------------------------------------------------------------------------- checkpoints
 def checkpoint_tree(model: LearnedReliability) -> dict:

@@ -2,7 +2,7 @@
 
 Hyper-parameters from PAPER.md (150 trees, learning rate 0.07, 31 leaves, depth 6, min leaf
 30, l2 1.0), episode-balancing sample weights, NaN handled natively by the trees. Platt
-scaling is fitted on out-of-fold raw scores over the same grouped folds the MLP uses, and the
+scaling is fitted on out-of-fold raw scores over the same grouped folds the model uses, and the
 final trees are fitted on all training rows. scikit-learn is an optional dependency (extras
 `bench` and `test`), imported only here, lazily.
 """

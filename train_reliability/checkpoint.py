@@ -1,10 +1,11 @@
 """Write a reliability checkpoint (orbax); `rtnav.learned_reliability.load_reliability` reads it.
 
 Layout (one orbax composite checkpoint directory):
-  state/   the array tree: MLP parameters, normaliser (mean, scale, missing), Platt (slope,
-           intercept)
-  meta/    JSON: format and its version, feature schema (names, version, fingerprint), MLP
-           shape, SHA-256 digest of the arrays, and `extra` (the training run's resolved config)
+  state/   the array tree: trees (feature, threshold, nan_right, leaf, base) or MLP
+           parameters and normaliser (mean, scale, missing); Platt (slope, intercept)
+  meta/    JSON: format and its version, feature schema (names, version, fingerprint), model
+           kind and shape, SHA-256 digest of the arrays, and `extra` (the training run's
+           resolved config)
 """
 
 from __future__ import annotations

@@ -2,7 +2,8 @@
 
 The run directory (from `train_from_file`) names the rows it was trained on (fingerprint) and
 its split settings; the same held-out rows are rebuilt from them (the split is deterministic)
-and scored by the checkpoint through the inference path (`LearnedReliability.score`). The
+and scored by the checkpoint through the inference path (`LearnedReliability.p_bad`, the
+complement of `score` without its float32 rounding near reliability 1). The
 anchor (scikit-learn HistGradientBoosting + Platt, `anchor.py`) is fitted on exactly the
 training rows, with the same grouped calibration folds. Per model, per subset (all held-out
 rows; held-out scenes of the training families; each held-out family) and per head: AUROC,
@@ -21,7 +22,7 @@ import numpy as np
 from rtnav.learned_reliability import load_reliability
 from rtnav.train_reliability.labels import HEADS
 from rtnav.train_reliability.metrics import head_metrics
-from rtnav.train_reliability.predict import predict_reliability
+from rtnav.train_reliability.predict import predict_p_bad
 from rtnav.train_reliability.rows import Rows, rows_fingerprint
 from rtnav.train_reliability.split import episode_weights, group_folds
 from rtnav.train_reliability.thresholds import paper_rule, without_curves
@@ -29,7 +30,9 @@ from rtnav.train_reliability.train import CHECKPOINT_DIR, CONFIG_FILE, TrainConf
 
 EVAL_REPORT = "eval_report.json"
 EVAL_TABLE = "eval.md"
-MLP, HGB = "mlp", "hgb_anchor"
+HGB = "hgb_anchor"
+"""Key of the anchor in the report; the checkpoint's own model is keyed by its `name`
+(learned_trees or learned_mlp)."""
 
 
 def read_run(run_dir: str | Path) -> dict:
@@ -81,7 +84,7 @@ def evaluate_run(
         )
     model = load_reliability(Path(run_dir) / CHECKPOINT_DIR, rows.schema)
     te, tr = rows.take(test), rows.take(~test)
-    p_bad = {MLP: 1.0 - predict_reliability(model, te.features, rows.schema.names)}
+    p_bad = {model.name: predict_p_bad(model, te.features, rows.schema.names)}
     if anchor:
         from rtnav.train_reliability.anchor import anchor_p_bad, fit_anchor
 
@@ -122,4 +125,4 @@ def evaluate_run(
     return report
 
 
-__all__ = ["EVAL_REPORT", "EVAL_TABLE", "HGB", "MLP", "evaluate_run", "read_run", "subsets"]
+__all__ = ["EVAL_REPORT", "EVAL_TABLE", "HGB", "evaluate_run", "read_run", "subsets"]

@@ -12,7 +12,7 @@ Per head, logistic loss, Newton leaves (value = -lr G / (H + l2)), episode sampl
      `max_rows_per_tree`: a contiguous window at a random offset of the rows shuffled once,
      which costs nothing per tree) and a random `colsample` of the features (fixed counts, so
      every tree has the same shapes; rows are padded with zero-weight rows to a multiple of
-     `PAD`, so folds of similar size share one compiled function);
+     1/8 of their power of two, so folds of similar size share one compiled function);
   4. early stopping on a validation split grouped by scene (the number of trees with the
      lowest weighted validation loss is kept; later trees are dropped).
 All trees of a head are one `lax.scan`; the three heads reuse one compiled function.
@@ -33,7 +33,7 @@ import numpy as np
 from rtnav.boosted_trees import TreeEnsemble
 from rtnav.train_reliability.split import group_holdout
 
-PAD = 2048
+MIN_PAD = 2048
 
 
 @dataclass(frozen=True)
@@ -52,8 +52,8 @@ class TreesConfig:
     min_hessian: float = 1e-3
     bins: int = 64  # value bins per feature (one more holds NaN)
     subsample: float = 0.8  # rows per tree
-    max_rows_per_tree: int = 16384  # bounds the cost per tree on large row sets
-    colsample: float = 0.5  # features per tree
+    max_rows_per_tree: int = 12288  # bounds the cost per tree on large row sets
+    colsample: float = 0.4  # features per tree
     val_fraction: float = 0.0  # rows (whole scenes) for early stopping (0: keep all trees)
 
     def __post_init__(self) -> None:
@@ -74,21 +74,30 @@ class TreesConfig:
 
 def bin_edges(x: np.ndarray, bins: int) -> list[np.ndarray]:
     """Per column, increasing float32 edges (at most bins - 1): value bin j holds
-    edges[j-1] < x <= edges[j]."""
+    edges[j-1] < x <= edges[j]. Midpoints between distinct values when a column has at most
+    `bins` of them, else quantiles (one sort per column)."""
     out = []
     for col in np.asarray(x, np.float32).T:
-        v = col[np.isfinite(col)]
-        u = np.unique(v)
-        if len(u) <= 1:
+        v = np.sort(col[np.isfinite(col)])
+        distinct = v[np.r_[True, v[1:] != v[:-1]]] if len(v) else v
+        if len(distinct) <= 1:
             out.append(np.zeros(0, np.float32))
             continue
-        if len(u) <= bins:
-            e = (u[:-1].astype(np.float64) + u[1:]) / 2
+        if len(distinct) <= bins:
+            e = (distinct[:-1].astype(np.float64) + distinct[1:]) / 2
         else:
-            e = np.unique(np.quantile(v, np.arange(1, bins) / bins, method="midpoint"))
-            e = e[e < u[-1]]  # a top edge at the maximum would leave an empty bin
+            at = np.arange(1, bins) * (len(v) - 1) / bins
+            e = (v[np.floor(at).astype(int)].astype(np.float64) + v[np.ceil(at).astype(int)]) / 2
+            e = e[e < distinct[-1]]  # a top edge at the maximum would leave an empty bin
         out.append(np.unique(e.astype(np.float32)))
     return out
+
+
+def padded_size(n: int) -> int:
+    """n rounded up to a multiple of 1/8 of its power of two (at least MIN_PAD): waste <=
+    12.5%, and row counts within a few percent share a compiled fit."""
+    q = max(MIN_PAD, 1 << max(0, n.bit_length() - 4))
+    return -(-n // q) * q
 
 
 def edge_table(edges: list[np.ndarray], bins: int) -> np.ndarray:
@@ -118,30 +127,34 @@ class FittedTrees:
 
 def _best_split(hist, cfg):
     """hist [K, nodes, bins + 1, 3] (g, h, count; last bin NaN) -> per node: gain, feature
-    slot, bin, nan_right."""
-    value, nan = hist[:, :, :-1], hist[:, :, -1:]
-    total = value.sum(axis=2, keepdims=True) + nan  # [K, nodes, 1, 3]
-    left_values = jnp.cumsum(value, axis=2)  # bins <= j
-    candidates = jnp.stack([left_values + nan, left_values], axis=0)  # NaN left / right
-    right = total[None] - candidates
+    slot, bin, nan_right. Reductions over bins first, then features (no transposed copies
+    of the [K, nodes, bins] candidates)."""
+    g, h, c = (hist[..., i] for i in range(3))  # [K, nodes, bins + 1]
+    cum = [jnp.cumsum(a[..., :-1], axis=-1) for a in (g, h, c)]  # value bins <= j
+    nan = [a[..., -1:] for a in (g, h, c)]
+    tot = [cu[..., -1:] + na for cu, na in zip(cum, nan, strict=True)]
 
-    def score(s):
-        return s[..., 0] ** 2 / (s[..., 1] + cfg.l2)
+    def side_gain(left):  # left: (g, h, count) of the left child, each [K, nodes, bins]
+        right = [t - lf for t, lf in zip(tot, left, strict=True)]
+        ok = (
+            (left[2] >= cfg.min_samples_leaf)
+            & (right[2] >= cfg.min_samples_leaf)
+            & (left[1] >= cfg.min_hessian)
+            & (right[1] >= cfg.min_hessian)
+        )
+        gain = left[0] ** 2 / (left[1] + cfg.l2) + right[0] ** 2 / (right[1] + cfg.l2)
+        gain = jnp.where(ok, gain, -jnp.inf)
+        return gain.max(axis=-1), gain.argmax(axis=-1)  # [K, nodes]
 
-    ok = (
-        (candidates[..., 2] >= cfg.min_samples_leaf)
-        & (right[..., 2] >= cfg.min_samples_leaf)
-        & (candidates[..., 1] >= cfg.min_hessian)
-        & (right[..., 1] >= cfg.min_hessian)
-    )
-    gain = score(candidates) + score(right) - score(total[None])  # [2, K, nodes, bins]
-    gain = jnp.where(ok, gain, -jnp.inf)
-    nodes = hist.shape[1]
-    flat = jnp.moveaxis(gain, 2, 0).reshape(nodes, -1)  # [nodes, 2 * K * bins]
-    best = jnp.argmax(flat, axis=1)
-    side, rest = jnp.divmod(best, gain.shape[1] * gain.shape[3])
-    slot, b = jnp.divmod(rest, gain.shape[3])
-    return jnp.max(flat, axis=1), slot, b, side == 1
+    gain_l, bin_l = side_gain([cu + na for cu, na in zip(cum, nan, strict=True)])  # NaN left
+    gain_r, bin_r = side_gain(cum)  # NaN right
+    nan_right = gain_r > gain_l
+    gain = jnp.maximum(gain_l, gain_r)
+    slot = jnp.argmax(gain, axis=0)  # [nodes]
+    pick = lambda a: jnp.take_along_axis(a, slot[None], axis=0)[0]  # noqa: E731
+    parent = tot[0][0, :, 0] ** 2 / (tot[1][0, :, 0] + cfg.l2)
+    best = pick(gain) - parent
+    return best, slot, jnp.where(pick(nan_right), pick(bin_r), pick(bin_l)), pick(nan_right)
 
 
 def _grow(codes, g, h, live, cols, edges, cfg):
@@ -231,9 +244,13 @@ def fit_trees(
     config: TreesConfig | None = None,
     seed: int = 0,
     progress: Callable[[str], None] | None = None,
+    edges: list[np.ndarray] | None = None,
+    pad_to: int = 0,
 ) -> FittedTrees:
     """x [N, F] float (NaN = missing), bad [N, H] 0/1, weights [N], groups [N] scene keys for
-    the grouped early-stopping split."""
+    the grouped early-stopping split; edges: `bin_edges` to use (default: of these rows; a
+    caller fitting several folds of one row set can bin once, as the bins use no labels);
+    pad_to: pad the rows to at least this count (folds padded alike share one compile)."""
     cfg = config or TreesConfig()
     x = np.asarray(x, np.float32)
     bad = np.asarray(bad, np.float32).reshape(len(x), -1)
@@ -242,11 +259,14 @@ def fit_trees(
     if cfg.val_fraction > 0 and len(np.unique(groups)) > 1:
         val = group_holdout(np.asarray(groups), cfg.val_fraction, seed + 7)
     fit = np.flatnonzero(~val)
-    edges = bin_edges(x[fit], cfg.bins)
+    if edges is None:
+        edges = bin_edges(x[fit], cfg.bins)
+    elif len(edges) != x.shape[1]:
+        raise ValueError(f"edges for {len(edges)} columns, but x has {x.shape[1]}")
     table = jnp.asarray(edge_table(edges, cfg.bins))
     # shuffled once (each tree's rows are a window of this order), padded with dead rows
     order = np.random.default_rng(seed).permutation(fit)
-    pad = -len(order) % PAD
+    pad = padded_size(max(len(order), pad_to)) - len(order)
     xf = np.concatenate([x[order], np.full((pad, x.shape[1]), np.nan, np.float32)])
     yf = np.concatenate([bad[order], np.zeros((pad, bad.shape[1]), np.float32)])
     wf = np.concatenate([weights[order], np.zeros(pad, np.float32)])
@@ -284,4 +304,12 @@ def fit_trees(
     return FittedTrees(ensemble=ens, history=history)
 
 
-__all__ = ["FittedTrees", "TreesConfig", "bin_codes", "bin_edges", "edge_table", "fit_trees"]
+__all__ = [
+    "FittedTrees",
+    "TreesConfig",
+    "bin_codes",
+    "bin_edges",
+    "edge_table",
+    "fit_trees",
+    "padded_size",
+]

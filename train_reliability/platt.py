@@ -40,7 +40,7 @@ def _fit(z: jax.Array, y: jax.Array, w: jax.Array) -> jax.Array:
 def fit_platt(
     logits: np.ndarray, bad: np.ndarray, weights: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """logits [N, H] (held-out MLP logits of P(bad)), bad [N, H] bool, weights [N] or None
+    """logits [N, H] (held-out model logits of P(bad)), bad [N, H] bool, weights [N] or None
     -> (slope [H], intercept [H]) float32."""
     z = np.asarray(logits, np.float32)
     y = np.asarray(bad, np.float32)

@@ -23,6 +23,11 @@ def _score(model, x, names):
 _logits = jax.jit(lambda m, x: m.logits(x, m.schema.names))
 
 
+@partial(jax.jit, static_argnames="names")
+def _p_bad(model, x, names):
+    return model.p_bad(x, names)
+
+
 def _chunked(fn, x: np.ndarray, chunk: int) -> np.ndarray:
     """fn over row chunks, each padded (NaN rows) to a power of two <= chunk, so any N costs
     a handful of compiled shapes."""
@@ -46,8 +51,16 @@ def predict_reliability(
 
 
 def predict_logits(model: LearnedReliability, x: np.ndarray, chunk: int = CHUNK) -> np.ndarray:
-    """Uncalibrated MLP logits [N, 3] of features x [N, F] in the model's schema order."""
+    """Uncalibrated logits [N, 3] of features x [N, F] in the model's schema order."""
     return _chunked(lambda c: _logits(model, c), x, chunk)
 
 
-__all__ = ["predict_logits", "predict_reliability"]
+def predict_p_bad(
+    model: LearnedReliability, x: np.ndarray, names: tuple[str, ...], chunk: int = CHUNK
+) -> np.ndarray:
+    """Calibrated P(bad) [N, 3] of features x [N, F] named by names (precise where P(bad) is
+    tiny, unlike 1 - predict_reliability)."""
+    return _chunked(lambda c: _p_bad(model, c, tuple(names)), x, chunk)
+
+
+__all__ = ["predict_logits", "predict_p_bad", "predict_reliability"]

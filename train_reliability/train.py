@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rtnav.learned_reliability import LearnedReliability
-from rtnav.train_reliability.gbdt_fit import TreesConfig, fit_trees
+from rtnav.train_reliability.gbdt_fit import TreesConfig, bin_edges, fit_trees
 from rtnav.train_reliability.labels import HEADS, training_targets
 from rtnav.train_reliability.metrics import head_metrics
 from rtnav.train_reliability.mlp_fit import MLPConfig, fit_mlp
@@ -161,15 +161,18 @@ def _model(fitted, slope, intercept, rows: Rows, config: TrainConfig) -> Learned
     )
 
 
-def _fit(tr: Rows, on: np.ndarray | None, config: TrainConfig, seed: int, progress):
-    """The configured model kind fitted on the training rows `on` (None: all)."""
+def _fit(tr: Rows, on, config: TrainConfig, seed: int, progress, edges, pad_to: int = 0):
+    """The configured model kind fitted on the training rows `on` (None: all); edges: the
+    trees' bins of all training rows (unsupervised, shared by the folds); pad_to: rows the
+    trees pad to (the largest fold's count, so the folds share one compile)."""
     on = np.ones(len(tr), bool) if on is None else on
     weights = episode_weights(tr.episode_id)
     groups = tr.scene_keys()
     if config.model == "trees":
         return fit_trees(
-            tr.features[on], tr.bad[on], weights[on], groups[on], config.trees, seed, progress
-        )
+            tr.features[on], tr.bad[on], weights[on], groups[on], config.trees, seed, progress,
+            edges, pad_to,
+        )  # fmt: skip
     targets = training_targets(
         tr.bad, tr.bearing_error_deg, tr.distance_error_m,
         config.mlp.aux_bearing_deg, config.mlp.aux_distance_m,
@@ -199,20 +202,22 @@ def train(
     test = held_out_mask(rows, config)
     tr = rows.take(~test)
     groups = tr.scene_keys()
+    edges = bin_edges(tr.features, config.trees.bins) if config.model == "trees" else None
     folds = group_folds(groups, config.calibration_folds, config.seed)
+    largest = max(int((folds != f).sum()) for f in range(config.calibration_folds))
     unit = np.ones(3, np.float32)
     oof = np.zeros((len(tr), 3), np.float32)
     fold_history = []
     for f in range(config.calibration_folds):
         fit_on, score_on = folds != f, folds == f
         say(f"fold {f + 1}/{config.calibration_folds}: {int(fit_on.sum())} rows")
-        fitted = _fit(tr, fit_on, config, config.seed + 100 + f, progress)
+        fitted = _fit(tr, fit_on, config, config.seed + 100 + f, progress, edges, largest)
         fold_model = _model(fitted, unit, 0 * unit, tr, config)
         oof[score_on] = predict_logits(fold_model, tr.features[score_on])
         fold_history.append(fitted.history)
     slope, intercept = fit_platt(oof, tr.bad)
     say(f"final fit: {len(tr)} rows")
-    final = _fit(tr, None, config, config.seed, progress)
+    final = _fit(tr, None, config, config.seed, progress, edges)
     model = _model(final, slope, intercept, tr, config)
     p_oof = apply_platt(oof, slope, intercept)
     rule = paper_rule(1.0 - p_oof, tr.bad, tr.episode_id, config.rule)

@@ -29,7 +29,8 @@ def run(tmp_path_factory):
     )
     res = runner.invoke(app, [
         "reliability", "train", "--rows", str(rows), "--out", str(tmp / "run"),
-        "--test-families", "aliased", "--folds", "2", "--hidden", "8", "--max-epochs", "4",
+        "--test-families", "aliased", "--folds", "2", "--model", "mlp", "--hidden", "8",
+        "--max-epochs", "4",
         "--batch-size", "512",
     ])  # fmt: skip
     assert res.exit_code == 0, res.output
@@ -51,9 +52,11 @@ def test_eval_reports_both_models_and_families(run):
     ])  # fmt: skip
     assert res.exit_code == 0, res.output
     report = json.loads((tmp / "run" / "eval" / "eval_report.json").read_text())
-    assert set(report["metrics"]) == {"mlp", "hgb_anchor"}
-    assert {"all_held_out", "held_out_scenes", "family:aliased"} <= set(report["metrics"]["mlp"])
-    m = report["metrics"]["mlp"]["family:aliased"]["bearing"]
+    assert set(report["metrics"]) == {"learned_mlp", "hgb_anchor"}
+    assert {"all_held_out", "held_out_scenes", "family:aliased"} <= set(
+        report["metrics"]["learned_mlp"]
+    )
+    m = report["metrics"]["learned_mlp"]["family:aliased"]["bearing"]
     assert set(m) >= {"auroc", "ap", "brier", "ece"}
     for head in ("pose", "bearing", "distance"):
         png = tmp / "run" / "eval" / f"reliability_{head}.png"
