@@ -203,6 +203,21 @@ def test_bundled_log_model_reads_the_replay_features():
     assert p.shape == (3, 3) and np.isfinite(p).all() and ((p >= 0) & (p <= 1)).all()
 
 
+def test_bundled_default_is_trees_on_the_tracker_features():
+    """The committed default loads against the tracker's schema and scores NaN-laced rows."""
+    import rtnav.learned_reliability as lr
+
+    schema = lr.decision_schema()
+    model = lr.load_default_reliability(schema)
+    assert model.kind == "trees" and model.trees.trees >= 1
+    x = np.full((4, len(schema.names)), np.nan, np.float32)
+    x[1] = 0.0
+    r = np.asarray(model.score(x, schema.names))
+    p = np.asarray(model.p_bad(x, schema.names))
+    assert r.shape == (4, 3) and ((r >= 0) & (r <= 1)).all()
+    np.testing.assert_allclose(r, 1.0 - p, atol=1e-6)
+
+
 def test_decision_schema_is_the_trackers():
     from rtnav.learned_reliability import decision_schema
     from rtnav.tracker_config import DEFAULT_TRACKER
