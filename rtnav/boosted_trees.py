@@ -42,21 +42,25 @@ class TreeEnsemble:
         return int(self.leaf.shape[1])
 
 
+def tree_values(x: jax.Array, feature, threshold, nan_right, leaf) -> jax.Array:
+    """One tree's leaf values [B] for rows x [B, F] float32: feature, threshold, nan_right
+    [2^D - 1] and leaf [2^D] in heap order."""
+    internal = feature.shape[-1]
+    node = jnp.zeros(x.shape[0], jnp.int32)
+    for _ in range(int(leaf.shape[-1]).bit_length() - 1):
+        v = jnp.take_along_axis(x, feature[node][:, None], axis=1)[:, 0]
+        right = jnp.where(jnp.isnan(v), nan_right[node], v > threshold[node])
+        node = 2 * node + 1 + right.astype(jnp.int32)
+    return leaf[node - internal]
+
+
 def raw_scores(ens: TreeEnsemble, x: jax.Array) -> jax.Array:
     """x [B, F] float (NaN = missing, columns in the ensemble's order) -> raw scores [B, H]."""
     x = jnp.asarray(x, jnp.float32)
-    internal = ens.feature.shape[-1]
-
-    def one_tree(feature, threshold, nan_right, leaf):  # [I], [I], [I], [L] -> [B]
-        node = jnp.zeros(x.shape[0], jnp.int32)
-        for _ in range(ens.depth):
-            v = jnp.take_along_axis(x, feature[node][:, None], axis=1)[:, 0]
-            right = jnp.where(jnp.isnan(v), nan_right[node], v > threshold[node])
-            node = 2 * node + 1 + right.astype(jnp.int32)
-        return leaf[node - internal]
-
-    per_tree = jax.vmap(jax.vmap(one_tree))(ens.feature, ens.threshold, ens.nan_right, ens.leaf)
+    per_tree = jax.vmap(jax.vmap(lambda *t: tree_values(x, *t)))(
+        ens.feature, ens.threshold, ens.nan_right, ens.leaf
+    )  # [H, T, B]
     return (per_tree.sum(axis=1) + ens.base[:, None]).T
 
 
-__all__ = ["TreeEnsemble", "raw_scores"]
+__all__ = ["TreeEnsemble", "raw_scores", "tree_values"]

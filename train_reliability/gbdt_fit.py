@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rtnav.boosted_trees import TreeEnsemble
+from rtnav.boosted_trees import TreeEnsemble, tree_values
 from rtnav.train_reliability.split import group_holdout
 
 MIN_PAD = 2048
@@ -188,16 +188,6 @@ def _grow(codes, g, h, live, cols, edges, cfg):
     return jnp.concatenate(feats), jnp.concatenate(thrs), jnp.concatenate(nan_rights), leaf
 
 
-def _tree_raw(x, feature, threshold, nan_right, leaf, depth):
-    """x [N, F] float32 -> this tree's leaf values [N] (as rtnav.boosted_trees.raw_scores)."""
-    node = jnp.zeros(x.shape[0], jnp.int32)
-    for _ in range(depth):
-        v = jnp.take_along_axis(x, feature[node][:, None], axis=1)[:, 0]
-        right = jnp.where(jnp.isnan(v), nan_right[node], v > threshold[node])
-        node = 2 * node + 1 + right.astype(jnp.int32)
-    return leaf[node - (feature.shape[0])]
-
-
 def _logloss(raw, y, w):
     return jnp.sum(w * (jnp.logaddexp(0.0, raw) - y * raw)) / jnp.maximum(jnp.sum(w), 1e-12)
 
@@ -220,8 +210,8 @@ def _compiled(cfg: TreesConfig):
             window = lambda a: jax.lax.dynamic_slice_in_dim(a, start, m)  # noqa: E731
             sub = window(codes)[:, cols]
             tree = _grow(sub, window(g), window(h), window(live), cols, edges, cfg)
-            raw = raw + _tree_raw(x, *tree, cfg.depth)
-            raw_v = raw_v + _tree_raw(xv, *tree, cfg.depth)
+            raw = raw + tree_values(x, *tree)
+            raw_v = raw_v + tree_values(xv, *tree)
             return (raw, raw_v), (tree, _logloss(raw_v, yv, wv), _logloss(raw, y, w))
 
         init = (jnp.full(n, base), jnp.full(xv.shape[0], base))

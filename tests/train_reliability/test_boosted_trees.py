@@ -162,6 +162,30 @@ def test_training_loss_is_the_inference_paths_loss(fitted):
     np.testing.assert_allclose(loss, fit.history["fit_loss"], rtol=1e-4)
 
 
+def test_leaves_are_newton_steps_of_the_rows_the_float_path_routes_there():
+    """Growth routes rows by bin codes, scoring by float thresholds: with one full-sample tree
+    of depth 3, every leaf value is -lr G / (H + l2) over exactly the rows the float path sends
+    to it (so the two routings agree row for row)."""
+    x, bad = _learnable(1500, 6)
+    w = np.random.default_rng(1).uniform(0.5, 2.0, 1500).astype(np.float32)
+    cfg = TreesConfig(
+        max_trees=1, depth=3, bins=32, learning_rate=0.3, subsample=1.0, colsample=1.0,
+        min_samples_leaf=20,
+    )  # fmt: skip
+    ens = fit_trees(x, bad[:, :1], w, np.zeros(1500), cfg, seed=0).ensemble
+    e = {k: np.asarray(getattr(ens, k))[0, 0] for k in ("feature", "threshold", "nan_right")}
+    leaf = np.asarray(ens.leaf)[0, 0]
+    y = bad[:, 0]
+    p0 = np.sum(w * y) / np.sum(w)
+    g, h = w * (p0 - y), w * p0 * (1 - p0)
+    ids = _numpy_tree(x, e["feature"], e["threshold"], e["nan_right"], np.arange(8.0))
+    assert len(np.unique(ids)) >= 4  # the tree did split
+    for j in np.unique(ids).astype(int):
+        m = ids == j
+        assert m.sum() >= 20
+        np.testing.assert_allclose(leaf[j], -0.3 * g[m].sum() / (h[m].sum() + 1.0), rtol=1e-4)
+
+
 def test_ranks_held_out_rows_like_sklearn(fitted):
     from sklearn.ensemble import HistGradientBoostingClassifier
 
