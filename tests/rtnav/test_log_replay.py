@@ -209,7 +209,7 @@ def test_cli_replay_and_info(tmp_path, sim_log, exact):
     names = json.loads((tmp_path / "with_model" / f"{name}_summary.json").read_text())
     assert names["model_names"] == {
         "heuristic_standin": "heuristic_standin",
-        LOG_MODEL: "learned_mlp",
+        LOG_MODEL: "learned_trees",
     }
     res = runner.invoke(app, ["logs", "info", str(log)])
     assert res.exit_code == 0 and f"{len(sim_log[1])} scans x 180 readings" in res.output
