@@ -197,7 +197,6 @@ def _compiled(cfg: TreesConfig):
     @partial(jax.jit, static_argnames=("m", "k"))
     def boost(key, codes, x, y, w, xv, yv, wv, edges, base, m, k):
         n, f = codes.shape
-
         live = (w > 0).astype(jnp.float32)
 
         def step(carry, key):
@@ -248,6 +247,7 @@ def fit_trees(
     val = np.zeros(len(x), bool)
     if cfg.val_fraction > 0 and len(np.unique(groups)) > 1:
         val = group_holdout(np.asarray(groups), cfg.val_fraction, seed + 7)
+    has_val = bool(val.any())  # else one dead row stands in for the validation split
     fit = np.flatnonzero(~val)
     if edges is None:
         edges = bin_edges(x[fit], cfg.bins)
@@ -264,25 +264,25 @@ def fit_trees(
     m = max(1, min(round(cfg.subsample * len(xf)), cfg.max_rows_per_tree, len(xf)))
     k = max(1, round(cfg.colsample * x.shape[1]))
     boost = _compiled(cfg)
-    xf, xv = jnp.asarray(xf), jnp.asarray(x[val] if val.any() else x[:1])
+    xf, xv = jnp.asarray(xf), jnp.asarray(x[val] if has_val else x[:1])
     keys = jax.random.split(jax.random.PRNGKey(seed), bad.shape[1])
     heads, history = [], {"trees": [], "val_loss": [], "fit_loss": []}
     for j in range(bad.shape[1]):
         if progress is not None:
             progress(f"trees: head {j + 1}/{bad.shape[1]}")
-        yv = bad[val, j] if val.any() else bad[:1, j]
-        wv = weights[val] if val.any() else np.zeros(1, np.float32)
+        yv = bad[val, j] if has_val else bad[:1, j]
+        wv = weights[val] if has_val else np.zeros(1, np.float32)
         base = _base(yf[:, j], wf)
         (feat, thr, nan_r, leaf), vloss, floss = boost(
             keys[j], codes, xf, jnp.asarray(yf[:, j]), jnp.asarray(wf), xv,
             jnp.asarray(yv), jnp.asarray(wv), table, base, m=m, k=k,
         )  # fmt: skip
         vloss, floss = np.asarray(vloss), np.asarray(floss)
-        keep = int(np.argmin(vloss)) + 1 if val.any() else cfg.max_trees
+        keep = int(np.argmin(vloss)) + 1 if has_val else cfg.max_trees
         leaf = leaf.at[keep:].set(0.0)  # fixed shape: dropped trees score nothing
         heads.append((feat, thr, nan_r, leaf, base))
         history["trees"].append(keep)
-        history["val_loss"].append(float(vloss[keep - 1]) if val.any() else None)
+        history["val_loss"].append(float(vloss[keep - 1]) if has_val else None)
         history["fit_loss"].append(float(floss[keep - 1]))
     ens = TreeEnsemble(
         feature=jnp.stack([h[0] for h in heads]).astype(jnp.int32),

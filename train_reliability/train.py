@@ -161,25 +161,23 @@ def _model(fitted, slope, intercept, rows: Rows, config: TrainConfig) -> Learned
     )
 
 
-def _fit(tr: Rows, on, config: TrainConfig, seed: int, progress, edges, pad_to: int = 0):
-    """The configured model kind fitted on the training rows `on` (None: all); edges: the
-    trees' bins of all training rows (unsupervised, shared by the folds); pad_to: rows the
-    trees pad to (the largest fold's count, so the folds share one compile)."""
-    on = np.ones(len(tr), bool) if on is None else on
-    weights = episode_weights(tr.episode_id)
-    groups = tr.scene_keys()
+def _targets(tr: Rows, config: TrainConfig) -> np.ndarray:
+    """What the model kind fits: the three labels (trees), plus the auxiliary ones (MLP)."""
     if config.model == "trees":
-        return fit_trees(
-            tr.features[on], tr.bad[on], weights[on], groups[on], config.trees, seed, progress,
-            edges, pad_to,
-        )  # fmt: skip
-    targets = training_targets(
+        return tr.bad
+    return training_targets(
         tr.bad, tr.bearing_error_deg, tr.distance_error_m,
         config.mlp.aux_bearing_deg, config.mlp.aux_distance_m,
     )  # fmt: skip
-    return fit_mlp(
-        tr.features[on], targets[on], weights[on], groups[on], config.mlp, seed, progress
-    )
+
+
+def _fit(x, y, weights, groups, config: TrainConfig, seed: int, progress, edges, pad_to=0):
+    """The configured model kind fitted on rows x with targets y (`_targets`); edges: the
+    trees' bins of all training rows (unsupervised, shared by the folds); pad_to: rows the
+    trees pad to (the largest fold's count, so the folds share one compile)."""
+    if config.model == "trees":
+        return fit_trees(x, y, weights, groups, config.trees, seed, progress, edges, pad_to)
+    return fit_mlp(x, y, weights, groups, config.mlp, seed, progress)
 
 
 @dataclass
@@ -202,6 +200,8 @@ def train(
     test = held_out_mask(rows, config)
     tr = rows.take(~test)
     groups = tr.scene_keys()
+    weights = episode_weights(tr.episode_id)
+    targets = _targets(tr, config)
     edges = bin_edges(tr.features, config.trees.bins) if config.model == "trees" else None
     folds = group_folds(groups, config.calibration_folds, config.seed)
     largest = max(int((folds != f).sum()) for f in range(config.calibration_folds))
@@ -211,13 +211,16 @@ def train(
     for f in range(config.calibration_folds):
         fit_on, score_on = folds != f, folds == f
         say(f"fold {f + 1}/{config.calibration_folds}: {int(fit_on.sum())} rows")
-        fitted = _fit(tr, fit_on, config, config.seed + 100 + f, progress, edges, largest)
+        fitted = _fit(
+            tr.features[fit_on], targets[fit_on], weights[fit_on], groups[fit_on], config,
+            config.seed + 100 + f, progress, edges, largest,
+        )  # fmt: skip
         fold_model = _model(fitted, unit, 0 * unit, tr, config)
         oof[score_on] = predict_logits(fold_model, tr.features[score_on])
         fold_history.append(fitted.history)
     slope, intercept = fit_platt(oof, tr.bad)
     say(f"final fit: {len(tr)} rows")
-    final = _fit(tr, None, config, config.seed, progress, edges)
+    final = _fit(tr.features, targets, weights, groups, config, config.seed, progress, edges)
     model = _model(final, slope, intercept, tr, config)
     p_oof = apply_platt(oof, slope, intercept)
     rule = paper_rule(1.0 - p_oof, tr.bad, tr.episode_id, config.rule)
