@@ -34,8 +34,8 @@ from rtnav.reliability import HeuristicReliability
 
 LOGS = ("intel", "aces", "infinite-corridor")
 BUNDLED = (
-    "rtnav.learned_reliability:load_log_reliability",
-    "rtnav.learned_reliability:load_default_reliability",
+    "rtnav.reliability_checkpoint:load_log_reliability",
+    "rtnav.reliability_checkpoint:load_default_reliability",
 )
 """Models scored when no --model is given: the simulated-log model (trained on simulated
 logs under the log sensor) and the tracker's default model (trained on tracking decisions)."""
@@ -77,7 +77,7 @@ def _targets(logs: dict, models: list[str], headline: float) -> dict:
 
 
 def _bundled(spec: str) -> bool:
-    from rtnav import learned_reliability as lr
+    from rtnav import reliability_checkpoint as lr
 
     path = lr.LOG_CHECKPOINT if spec.endswith("load_log_reliability") else lr.DEFAULT_CHECKPOINT
     return path.is_dir()

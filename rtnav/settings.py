@@ -141,8 +141,9 @@ def load(path: Path | None = None, overrides: dict | None = None) -> EvalSetting
 def reliability_model(settings: EvalSettings):
     """The ReliabilityModel `settings.reliability` names (checked against the tracker's
     feature schema: a checkpoint trained on other features raises a ValueError)."""
-    from rtnav.learned_reliability import decision_schema, load_reliability, online_model
+    from rtnav.learned_reliability import decision_schema
     from rtnav.reliability import HeuristicReliability
+    from rtnav.reliability_checkpoint import load_reliability, online_model
 
     schema = decision_schema(settings.tracker)
     if settings.reliability == "default":

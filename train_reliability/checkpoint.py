@@ -1,4 +1,4 @@
-"""Write a reliability checkpoint (orbax); `rtnav.learned_reliability.load_reliability` reads it.
+"""Write a reliability checkpoint (orbax); `rtnav.reliability_checkpoint.load_reliability` reads it.
 
 Layout (one orbax composite checkpoint directory):
   state/   the array tree: trees (feature, threshold, nan_right, leaf, base) or MLP
@@ -13,7 +13,8 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from rtnav.learned_reliability import LearnedReliability, checkpoint_meta, checkpoint_tree
+from rtnav.learned_reliability import LearnedReliability
+from rtnav.reliability_checkpoint import checkpoint_meta, checkpoint_tree
 
 
 def save_checkpoint(

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rtnav.learned_reliability import load_reliability
+from rtnav.reliability_checkpoint import load_reliability
 from rtnav.train_reliability.labels import HEADS
 from rtnav.train_reliability.metrics import head_metrics
 from rtnav.train_reliability.predict import predict_p_bad

@@ -57,7 +57,7 @@ def info(
     )
 
 
-LOG_MODEL = "rtnav.learned_reliability:load_log_reliability"
+LOG_MODEL = "rtnav.reliability_checkpoint:load_log_reliability"
 
 
 @app.command("replay")
@@ -103,7 +103,7 @@ def replay(
         drift=DriftConfig(scale=drift_scale, seed=seed), window=window, neighbours=neighbours,
         nearest=nearest, chunk=chunk,
     )  # fmt: skip
-    from rtnav.learned_reliability import LOG_CHECKPOINT
+    from rtnav.reliability_checkpoint import LOG_CHECKPOINT
 
     models = {"heuristic_standin": load_model("heuristic")} if heuristic else {}
     if log_model and LOG_CHECKPOINT.is_dir():

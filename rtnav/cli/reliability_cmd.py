@@ -262,8 +262,8 @@ def sweep_command(
     out: Path = typer.Option(Path("runs/reliability_sweep"), help="output directory"),
 ) -> None:
     """The command's help text is SWEEP_HELP."""
-    from rtnav.learned_reliability import load_default_reliability, load_reliability
     from rtnav.reliability import HeuristicReliability
+    from rtnav.reliability_checkpoint import load_default_reliability, load_reliability
     from rtnav.train_reliability.rows import read_rows
     from rtnav.train_reliability.sweep import parse_range, threshold_grid
     from rtnav.train_reliability.sweep_run import PARETO_PNG, SWEEP_TABLE, sweep_rows

@@ -9,7 +9,7 @@ import pytest
 from sklearn.metrics import roc_auc_score
 
 from rtnav.boosted_trees import TreeEnsemble, raw_scores
-from rtnav.learned_reliability import CheckpointError, load_reliability
+from rtnav.reliability_checkpoint import CheckpointError, load_reliability
 from rtnav.train_reliability.checkpoint import save_checkpoint
 from rtnav.train_reliability.gbdt_fit import (
     TreesConfig,
@@ -242,7 +242,7 @@ def test_trained_trees_model_round_trips(trained_trees, small_rows, tmp_path):
 
 
 def test_trees_record_checked_on_load(trained_trees, tmp_path):
-    from rtnav.learned_reliability import checkpoint_meta, checkpoint_tree, model_from_checkpoint
+    from rtnav.reliability_checkpoint import checkpoint_meta, checkpoint_tree, model_from_checkpoint
 
     model = trained_trees.model
     tree, meta = checkpoint_tree(model), checkpoint_meta(model)

@@ -11,15 +11,13 @@ import numpy as np
 import pytest
 
 from rtnav.learned_reliability import (
-    CheckpointError,
     FeatureSchema,
     LearnedReliability,
     SchemaMismatch,
-    load_default_reliability,
-    load_reliability,
     normalise,
 )
 from rtnav.reliability import DEFAULT_GUARD, ReliabilityModel, decide, init_guard
+from rtnav.reliability_checkpoint import CheckpointError, load_default_reliability, load_reliability
 from rtnav.train_reliability.checkpoint import save_checkpoint
 from rtnav.train_reliability.mlp_fit import fit_normaliser
 from rtnav.train_reliability.platt import apply_platt
@@ -163,25 +161,26 @@ def test_overwrite_protection(model, saved):
 def test_default_checkpoint_and_online_model(monkeypatch, tmp_path, saved, small_rows):
     import shutil
 
-    import rtnav.learned_reliability as lr
+    import rtnav.reliability_checkpoint as lr
+    from rtnav.learned_reliability import decision_schema
     from rtnav.reliability import HeuristicReliability
 
     monkeypatch.setattr(lr, "DEFAULT_CHECKPOINT", tmp_path / "absent")
     with pytest.raises(CheckpointError, match="no trained reliability model is bundled"):
         load_default_reliability()
-    assert isinstance(lr.online_model(lr.decision_schema()), HeuristicReliability)
+    assert isinstance(lr.online_model(decision_schema()), HeuristicReliability)
     shutil.copytree(saved, tmp_path / "bundled")
     monkeypatch.setattr(lr, "DEFAULT_CHECKPOINT", tmp_path / "bundled")
     assert lr.online_model(small_rows.schema).name == "learned_mlp"
     # A bundled model of other features is refused, never silently replaced.
     with pytest.raises(SchemaMismatch, match="tracker-decision-1"):
-        lr.online_model(lr.decision_schema())
+        lr.online_model(decision_schema())
 
 
 def test_log_checkpoint(monkeypatch, tmp_path, saved, small_rows):
     import shutil
 
-    import rtnav.learned_reliability as lr
+    import rtnav.reliability_checkpoint as lr
 
     monkeypatch.setattr(lr, "LOG_CHECKPOINT", tmp_path / "absent")
     with pytest.raises(CheckpointError, match="collect-logs"):
@@ -193,7 +192,7 @@ def test_log_checkpoint(monkeypatch, tmp_path, saved, small_rows):
 
 def test_bundled_log_model_reads_the_replay_features():
     """The committed simulated-log model scores the replay's decision columns."""
-    import rtnav.learned_reliability as lr
+    import rtnav.reliability_checkpoint as lr
     from rtnav.log_replay import feature_names
 
     model = lr.load_log_reliability()
@@ -205,9 +204,10 @@ def test_bundled_log_model_reads_the_replay_features():
 
 def test_bundled_default_is_trees_on_the_tracker_features():
     """The committed default loads against the tracker's schema and scores NaN-laced rows."""
-    import rtnav.learned_reliability as lr
+    import rtnav.reliability_checkpoint as lr
+    from rtnav.learned_reliability import decision_schema
 
-    schema = lr.decision_schema()
+    schema = decision_schema()
     model = lr.load_default_reliability(schema)
     assert model.kind == "trees" and model.trees.trees >= 1
     x = np.full((4, len(schema.names)), np.nan, np.float32)
@@ -284,7 +284,7 @@ def test_ensemble_logits_are_the_members_mean_of_the_label_outputs(tmp_path):
 
 def test_single_mlp_record_without_members_loads_unstacked():
     """A record written before ensembles (no `members`, one unstacked MLP) still loads."""
-    from rtnav.learned_reliability import checkpoint_meta, checkpoint_tree, model_from_checkpoint
+    from rtnav.reliability_checkpoint import checkpoint_meta, checkpoint_tree, model_from_checkpoint
 
     model, net, each, schema = _ensemble(members=1, outputs=3)
     tree = checkpoint_tree(model)
@@ -292,7 +292,7 @@ def test_single_mlp_record_without_members_loads_unstacked():
     meta = checkpoint_meta(model)
     for key in ("members", "outputs"):
         del meta["model"][key]
-    from rtnav.learned_reliability import array_digest
+    from rtnav.reliability_checkpoint import array_digest
 
     meta["array_digest"] = array_digest(tree)
     loaded = model_from_checkpoint(tree, meta)

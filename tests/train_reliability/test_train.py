@@ -43,7 +43,7 @@ def test_deterministic_given_seed(trained, small_rows, small_config):
 def test_train_from_file_writes_config_and_checkpoint(tmp_path, small_rows, small_config):
     from dataclasses import replace
 
-    from rtnav.learned_reliability import load_reliability
+    from rtnav.reliability_checkpoint import load_reliability
     from rtnav.train_reliability.mlp_fit import MLPConfig
     from rtnav.train_reliability.rows import write_rows
 
