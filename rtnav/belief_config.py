@@ -28,7 +28,7 @@ class BeliefConfig:
     cell_lead: float = 0.35
     """m: the cell of anchor k runs from this far before k to this far before k - 1, so the
     hypothesis "current = k, target = k - 1" matches the oracle's target rule (a target is
-    reached within 0.35 m, route_estimate.OracleConfig.reach)."""
+    reached within 0.35 m, route_oracle.OracleConfig.reach)."""
     floor: float = 1e-3
     """Total mass mixed in uniformly over recorded anchors after every step (no hypothesis
     dies, so a wrong belief can recover)."""
@@ -99,6 +99,11 @@ class BeliefConfig:
     """... and (belief tracker) an anchor within agreement_radius of the mode must have been
     registered with good confidence within this many decisions: the bearing comes from the
     mode's offset, which only dead reckoning moves in between."""
+    override_needs_pose: bool = True
+    """The arbiter's override also needs this decision's pose reliability over the row's pose
+    threshold (`reliability.belief_guard`): the replacement action is read off the mode's
+    continuous pose alone, and on a degenerate stretch the index can be certain while the
+    offset is wrong (the model's r_pose says so). False: the belief's gate alone."""
 
     def __post_init__(self) -> None:
         positive = (

@@ -22,8 +22,9 @@ Per Return decision and row (TrackerState.belief holds the belief, rtnav.route_b
    of them starts recovery.
 6. Estimate: current, target, bearing, distance and remaining from the mode hypothesis. The
    belief's own reliability (one mode, agreement, entropy, a recent registration near the
-   mode) is the guard of the hint, the override and the verifier (reliability.belief_guard);
-   the estimate's confidence is the agreement mass (the authorisation gate reads it).
+   mode) is the guard of the hint, the override and the verifier (reliability.belief_guard;
+   the override also needs the decision's pose reliability over its threshold); the
+   estimate's confidence is the agreement mass (the authorisation gate reads it).
 """
 
 from __future__ import annotations
@@ -232,7 +233,7 @@ def track(
     fix = jnp.any(good & (jnp.abs(c.index - s.mode[:, None]) <= bc.agreement_radius), axis=1)
     since_fix = jnp.where(fix, 0, state.since_fix + 1).astype(jnp.int32)
     gate_ok = route_belief.gate(s, bc) & (since_fix <= bc.gate_stale) & active
-    g = reliability.belief_guard(gate_ok, rel, guard)
+    g = reliability.belief_guard(gate_ok, rel, guard, bc.override_needs_pose)
     fields = route_belief.to_estimate_fields(post, memory)
     current = fields.pop("current")
     pose = fields.pop("pose")

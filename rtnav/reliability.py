@@ -193,17 +193,24 @@ def decide(reliability: jax.Array, state: GuardState, config: GuardConfig) -> Gu
 
 
 def belief_guard(
-    belief_ok: jax.Array, reliability: jax.Array, config: GuardConfig = DEFAULT_GUARD
+    belief_ok: jax.Array,
+    reliability: jax.Array,
+    config: GuardConfig = DEFAULT_GUARD,
+    override_needs_pose: bool = True,
 ) -> GuardDecision:
     """Guard of rows whose route estimate comes from the route belief (rtnav.belief_tracker).
 
     belief_ok [B] bool: the belief's own reliability gate (route_belief.gate: one mode, mass
-    agreeing with it, low entropy, recently registered). It authorises the hint, the override,
-    the forced stop and the stop veto in GATE_JOINT and GATE_PER_COMPONENT modes (the belief
-    is one signal, not three); GATE_NONE rows are authorised throughout. The calibrated
-    reliabilities [B, 3] only fill `trusted` for the logs: in the belief they temper the
-    evidence instead (route_belief.temperature_from_reliability). The belief has no promotion
-    requests to veto, so it never fails open.
+    agreeing with it, low entropy, recently registered). It authorises the hint, the forced
+    stop and the stop veto in GATE_JOINT and GATE_PER_COMPONENT modes (which anchor the robot
+    is at is one signal, not three); GATE_NONE rows are authorised throughout. The override
+    also needs (override_needs_pose, rtnav.belief_config.BeliefConfig) the decision's pose
+    reliability [B, 3][:, 0] to clear the row's pose threshold:
+    it replaces the policy's action by one read off the mode's continuous pose alone, and a
+    confident anchor index can sit on a wrong offset (a degenerate stretch the registrations
+    cannot pin down). Otherwise the calibrated reliabilities temper the evidence
+    (route_belief.temperature_from_reliability) and fill `trusted` for the logs. The belief
+    has no promotion requests to veto, so it never fails open.
     """
     r = jnp.asarray(reliability, jnp.float32)
     ok = jnp.asarray(belief_ok, bool)
@@ -221,8 +228,10 @@ def belief_guard(
         GuardReason.NO_GATE,
         jnp.where(ok, GuardReason.BELIEF_TRUSTED, GuardReason.BELIEF_BLOCKED),
     ).astype(jnp.int32)
+    trusted = r >= thr
+    override = off | (ok & trusted[:, POSE]) if override_needs_pose else allowed
     return GuardDecision(
-        trusted=r >= thr, promotion=allowed, hint=allowed, override=allowed,
+        trusted=trusted, promotion=allowed, hint=allowed, override=override,
         force_stop=allowed, stop_veto=allowed, failed_open=jnp.zeros((b,), bool), reason=reason,
     )  # fmt: skip
 

@@ -30,8 +30,8 @@ from rtnav import (
     decision,
     odometry,
     protocol,
-    route_estimate,
     route_memory,
+    route_oracle,
     route_tracker,
 )
 from rtnav.belief_config import BELIEF_COLUMNS
@@ -125,7 +125,7 @@ def _estimate(ro: Rollout, rc: decision.RowConfig, true_pose, rows, s: StepSetti
     what they computed before. `true_current` (a label for the logs) advances by the oracle's
     rule from simulator pose on every row.
     """
-    tr_or, est = route_estimate.oracle_estimate(ro.memory, true_pose, ro.tracker, s.tracker)
+    tr_or, est = route_oracle.oracle_estimate(ro.memory, true_pose, ro.tracker, s.tracker)
     tracker = merge(rows, tr_or, ro.tracker)
     n = s.n_online
     if n > 0:
@@ -164,8 +164,8 @@ def _estimate(ro: Rollout, rc: decision.RowConfig, true_pose, rows, s: StepSetti
         t_head = merge(rows[:n] & paper, tr_on, t_head)
         t_head = merge(rows[:n] & believe, tr_b, t_head)
         tracker = jax.tree.map(lambda full, part: full.at[:n].set(part), tracker, t_head)
-    true_target = route_estimate.oracle_target(
-        ro.memory, true_pose, ro.tracker.true_current, route_estimate.DEFAULT_ORACLE
+    true_target = route_oracle.oracle_target(
+        ro.memory, true_pose, ro.tracker.true_current, route_oracle.DEFAULT_ORACLE
     )
     reached = jnp.where(
         ro.tracker.active & (ro.memory.count > 1), true_target + 1, ro.tracker.true_current

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rtnav import belief_tracker, configurations, decision, route_estimate
+from rtnav import belief_tracker, configurations, decision, route_oracle
 from rtnav import odometry as odo
 from rtnav import route_memory as rm
 from rtnav.belief_config import BELIEF_COLUMNS
@@ -35,13 +35,17 @@ def test_belief_guard_authorises_by_the_belief_alone():
     mode = jnp.asarray([GATE_JOINT, GATE_JOINT, GATE_NONE, GATE_PER_COMPONENT])
     g = belief_guard(ok, rel, GuardConfig(thresholds=(0.7, 0.68, 0.74), mode=mode))
     allowed = [True, False, True, True]
-    for op in (g.hint, g.override, g.force_stop, g.stop_veto, g.promotion):
+    for op in (g.hint, g.force_stop, g.stop_veto, g.promotion):
         assert np.asarray(op).tolist() == allowed
+    # The override also needs the pose reliability over its threshold (row 0: 0.1 < 0.7).
+    assert np.asarray(g.override).tolist() == [False, False, True, True]
+    loose = belief_guard(ok, rel, GuardConfig(thresholds=(0.7, 0.68, 0.74), mode=mode), False)
+    assert np.asarray(loose.override).tolist() == allowed
     assert np.asarray(g.reason).tolist() == [
         GuardReason.BELIEF_TRUSTED, GuardReason.BELIEF_BLOCKED, GuardReason.NO_GATE,
         GuardReason.BELIEF_TRUSTED,
     ]  # fmt: skip
-    # The calibrated reliabilities only fill `trusted` (logs); they do not gate belief rows.
+    # Otherwise the calibrated reliabilities only fill `trusted` (logs).
     assert np.asarray(g.trusted).tolist()[0] == [False, False, False]
     assert not np.asarray(g.failed_open).any()
     with pytest.raises(ValueError, match="belief_guard"):
@@ -70,7 +74,7 @@ def _kit(config):
     record = jax.jit(lambda m, o, p, k, t: rm.record(m, o, p, k, t, jnp.ones(B, bool), MEMORY))
     finalize = jax.jit(lambda m, o, p, k, t: rm.finalize(m, o, p, k, t, jnp.ones(B, bool), MEMORY))
     track = jax.jit(lambda s, m, o, p, k: belief_tracker.track(s, m, o, p, k, config))
-    oracle = jax.jit(lambda m, t, s: route_estimate.oracle_estimate(m, t, s, config))
+    oracle = jax.jit(lambda m, t, s: route_oracle.oracle_estimate(m, t, s, config))
     return dict(
         step=step, voxel=voxel, record=record, finalize=finalize, track=track, oracle=oracle
     )

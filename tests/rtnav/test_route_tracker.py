@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rtnav import feature_windows, route_estimate, route_tracker, tracker_rules
+from rtnav import feature_windows, route_estimate, route_oracle, route_tracker, tracker_rules
 from rtnav import odometry as odo
 from rtnav import route_memory as rm
 from rtnav.envs.planning import nav_grid
@@ -27,6 +27,7 @@ from rtnav.policies.actions import FORWARD, LEFT, RIGHT, chunk_command
 from rtnav.route_estimate import TrackOutcome
 from rtnav.tracker_candidates import Candidates
 from rtnav.tracker_config import DEFAULT_TRACKER
+from rtnav.tracker_features import decision_names
 from tests.envs.ray_reference import ray_boxes
 
 B = 4
@@ -137,7 +138,7 @@ def fns():
     record = jax.jit(lambda m, o, p, k, t: rm.record(m, o, p, k, t, jnp.ones(B, bool), MEMORY))
     finalize = jax.jit(lambda m, o, p, k, t: rm.finalize(m, o, p, k, t, jnp.ones(B, bool), MEMORY))
     track = jax.jit(lambda s, m, o, p, k: route_tracker.track(s, m, o, p, k, CFG))
-    oracle = jax.jit(lambda m, t, s: route_estimate.oracle_estimate(m, t, s, CFG))
+    oracle = jax.jit(lambda m, t, s: route_oracle.oracle_estimate(m, t, s, CFG))
     return dict(
         step=step, voxel=voxel, record=record, finalize=finalize, track=track, oracle=oracle
     )
@@ -277,7 +278,7 @@ def test_online_agrees_with_oracle_and_truth_when_registration_is_exact(perfect)
 
 def test_estimate_record_is_complete(perfect, fns):
     e = perfect.est
-    names = route_estimate.decision_names(CFG)
+    names = decision_names(CFG)
     assert e["features"].shape[-1] == len(names) == len(set(names))
     assert np.isfinite(e["features"]).all()
     np.testing.assert_allclose(e["dx"], e["distance"] * np.cos(e["bearing"]), atol=1e-4)
@@ -340,7 +341,7 @@ def test_bad_input(fns, perfect):
             state, mem, odo.init_odometry(B), jnp.zeros((B, 8, 2)), jnp.ones((B, 9))
         )
     with pytest.raises(ValueError, match="true_pose"):
-        route_estimate.oracle_estimate(mem, jnp.zeros((B, 2)), state)
+        route_oracle.oracle_estimate(mem, jnp.zeros((B, 2)), state)
 
 
 # ----------------------------------------------------------------------------- rules
@@ -435,8 +436,8 @@ def test_oracle_target_progress_is_monotone():
     cur = jnp.asarray([5])
     seen = []
     for x in (4.0, 3.9, 3.5, 3.2, 2.6, 2.0, 1.5, 0.9, 0.3, -0.2, 3.5):
-        t = route_estimate.oracle_target(mem, jnp.asarray([[x, 0.0, math.pi]]), cur,
-                                         route_estimate.DEFAULT_ORACLE)  # fmt: skip
+        t = route_oracle.oracle_target(mem, jnp.asarray([[x, 0.0, math.pi]]), cur,
+                                         route_oracle.DEFAULT_ORACLE)  # fmt: skip
         cur = t + 1
         seen.append(int(t[0]))
     # The zero-length final segment is passed at once; walking back (x = 3.5) changes nothing.
