@@ -8,7 +8,9 @@ anchor (scikit-learn HistGradientBoosting + Platt, `anchor.py`) is fitted on exa
 training rows, with the same grouped calibration folds. Per model, per subset (all held-out
 rows; held-out scenes of the training families; each held-out family) and per head: AUROC,
 AP, Brier, ECE (10 equal-mass bins); the paper's threshold rule on the held-out rows; one
-reliability diagram per head.
+reliability diagram per head; with the anchor, the model's AUROC minus the anchor's per subset
+and head with a paired episode-bootstrap interval (`compare.py`), so "at least the anchor's"
+is read against the noise of the held-out episodes.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from rtnav.reliability_checkpoint import load_reliability
+from rtnav.train_reliability.compare import paired_auroc_bootstrap
 from rtnav.train_reliability.labels import HEADS
 from rtnav.train_reliability.metrics import head_metrics
 from rtnav.train_reliability.predict import predict_p_bad
@@ -61,6 +64,7 @@ def evaluate_run(
     anchor: bool = True,
     progress: Callable[[str], None] | None = None,
     anchor_threads: int | None = None,
+    bootstrap: int = 1000,
 ) -> dict:
     """Metrics, thresholds and diagrams of a run (module docstring); writes out_dir/
     eval_report.json, eval.md and reliability_<head>.png."""
@@ -108,6 +112,22 @@ def evaluate_run(
         },
         "thresholds": {},
     }
+    if HGB in p_bad and bootstrap > 0:
+        ours = p_bad[model.name]
+        report["vs_anchor"] = {
+            s: {
+                h: paired_auroc_bootstrap(
+                    ours[m, k],
+                    p_bad[HGB][m, k],
+                    te.bad[m, k],
+                    te.episode_id[m],
+                    bootstrap,
+                    config.seed,
+                )  # fmt: skip
+                for k, h in enumerate(HEADS)
+            }
+            for s, m in masks.items()
+        }
     for name, p in p_bad.items():
         rule = paper_rule(1.0 - p, te.bad, te.episode_id, config.rule)
         report["thresholds"][name] = without_curves(rule)["heads"]

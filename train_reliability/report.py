@@ -27,6 +27,23 @@ def eval_markdown(report: dict) -> str:
                     f"| {model} | {subset} | {head} | {m['n']} | {_f(m['bad_rate'])} | "
                     f"{_f(m['auroc'])} | {_f(m['ap'])} | {_f(m['brier'])} | {_f(m['ece'])} |"
                 )
+    if report.get("vs_anchor"):
+        model = next(m for m in report["metrics"] if m != "hgb_anchor")
+        lines += [
+            "",
+            f"AUROC of {model} minus the anchor's, with a 95% interval from a paired bootstrap "
+            "over held-out episodes:",
+            "",
+            "| subset | head | difference | 95% interval | episodes |",
+            "|---|---|---|---|---|",
+        ]
+        for subset, by_head in report["vs_anchor"].items():
+            for head in HEADS:
+                c = by_head[head]
+                lines.append(
+                    f"| {subset} | {head} | {c['diff']:+.4f} | [{c['lo']:+.4f}, {c['hi']:+.4f}] "
+                    f"| {c['episodes']} |"
+                )
     lines += [
         "",
         "Thresholds on reliability, the paper's rule (largest coverage whose bootstrap upper "

@@ -266,7 +266,7 @@ def train_from_file(
     out_dir.mkdir(parents=True, exist_ok=True)
     resolved = {
         "train": config.to_dict(),
-        "rows_path": str(Path(rows_path).absolute()),
+        "rows_path": str(rows_path),  # as given: the fingerprint identifies the rows
         "rows_fingerprint": result.report["rows"]["fingerprint"],
         "schema": rows.schema.to_dict(),
     }

@@ -227,12 +227,17 @@ def eval_command(
     anchor_threads: int = typer.Option(
         None, help="OpenMP threads of the anchor's trees [default: scikit-learn's]"
     ),
+    bootstrap: int = typer.Option(
+        1000, help="episode-bootstrap replicates of the AUROC difference vs the anchor (0: none)"
+    ),
 ) -> None:
     """The command's help text is EVAL_HELP."""
     from rtnav.train_reliability.anchor import MissingDependency, require_sklearn
     from rtnav.train_reliability.evaluate import EVAL_TABLE, evaluate_run
     from rtnav.train_reliability.rows import read_rows
 
+    if bootstrap < 0:
+        raise ValueError(f"--bootstrap must be >= 0, got {bootstrap}")
     if anchor:
         try:
             require_sklearn()
@@ -240,8 +245,9 @@ def eval_command(
             raise ValueError(str(err)) from None
     out = out if out is not None else run / "eval"
     evaluate_run(
-        read_rows(rows), run, out, anchor=anchor, progress=_say, anchor_threads=anchor_threads
-    )
+        read_rows(rows), run, out, anchor=anchor, progress=_say, anchor_threads=anchor_threads,
+        bootstrap=bootstrap,
+    )  # fmt: skip
     typer.echo((out / EVAL_TABLE).read_text())
     typer.echo(f"wrote {out}")
 

@@ -48,7 +48,7 @@ def test_eval_reports_both_models_and_families(run):
     tmp, rows, _ = run
     res = runner.invoke(app, [
         "reliability", "eval", "--rows", str(rows), "--run", str(tmp / "run"),
-        "--anchor-threads", "1",
+        "--anchor-threads", "1", "--bootstrap", "50",
     ])  # fmt: skip
     assert res.exit_code == 0, res.output
     report = json.loads((tmp / "run" / "eval" / "eval_report.json").read_text())
@@ -62,6 +62,14 @@ def test_eval_reports_both_models_and_families(run):
         png = tmp / "run" / "eval" / f"reliability_{head}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "hgb_anchor" in res.output
+    # The AUROC difference vs the anchor, per subset and head, is the metrics' difference.
+    for subset, by_head in report["vs_anchor"].items():
+        for head, c in by_head.items():
+            ours = report["metrics"]["learned_mlp"][subset][head]["auroc"]
+            theirs = report["metrics"]["hgb_anchor"][subset][head]["auroc"]
+            assert c["diff"] == pytest.approx(ours - theirs, abs=1e-9)
+            assert c["lo"] <= c["hi"] and c["episodes"] >= 1
+    assert "paired bootstrap" in res.output
 
 
 def test_sweep_writes_table_and_plot(run):
