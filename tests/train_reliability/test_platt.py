@@ -37,6 +37,22 @@ def test_matches_unpenalised_logistic_regression():
         np.testing.assert_allclose(intercept[k], ref.intercept_[0], atol=2e-3)
 
 
+def test_converges_with_most_logits_deep_in_one_tail():
+    """Boosted trees' logits: ~70% of rows near -10, the rest spread, a true slope of 0.5
+    (where plain Newton from (1, 0) once stopped at a slope of ~4)."""
+    lm = pytest.importorskip("sklearn.linear_model")
+    rng = np.random.default_rng(4)
+    n = 12000
+    z = np.where(rng.random(n) < 0.7, rng.normal(-10.0, 0.7, n), rng.uniform(-8.0, 6.0, n))
+    y = rng.random(n) < 1.0 / (1.0 + np.exp(-(0.5 * z + 0.3)))
+    zz = np.stack([z, z, z], axis=1).astype(np.float32)
+    slope, intercept = fit_platt(zz, np.stack([y, y, y], axis=1))
+    ref = lm.LogisticRegression(C=np.inf, tol=1e-10, max_iter=1000).fit(zz[:, :1], y)
+    np.testing.assert_allclose(slope, ref.coef_[0, 0], rtol=2e-3)
+    np.testing.assert_allclose(intercept, ref.intercept_[0], atol=5e-3)
+    assert abs(ref.coef_[0, 0] - 0.5) < 0.1
+
+
 def test_weights_equal_repeated_rows():
     z, y = _synthetic(np.array([1.0, 1.0, 1.0]), np.array([0.0, 0.5, -0.5]), 400, 2)
     w = np.random.default_rng(3).integers(1, 4, len(z))
