@@ -113,20 +113,15 @@ def evaluate_run(
         "thresholds": {},
     }
     if HGB in p_bad and bootstrap > 0:
-        ours = p_bad[model.name]
+        ours, theirs = p_bad[model.name], p_bad[HGB]
+
+        def versus(m: np.ndarray, k: int) -> dict:
+            return paired_auroc_bootstrap(
+                ours[m, k], theirs[m, k], te.bad[m, k], te.episode_id[m], bootstrap, config.seed
+            )
+
         report["vs_anchor"] = {
-            s: {
-                h: paired_auroc_bootstrap(
-                    ours[m, k],
-                    p_bad[HGB][m, k],
-                    te.bad[m, k],
-                    te.episode_id[m],
-                    bootstrap,
-                    config.seed,
-                )  # fmt: skip
-                for k, h in enumerate(HEADS)
-            }
-            for s, m in masks.items()
+            s: {h: versus(m, k) for k, h in enumerate(HEADS)} for s, m in masks.items()
         }
     for name, p in p_bad.items():
         rule = paper_rule(1.0 - p, te.bad, te.episode_id, config.rule)

@@ -28,7 +28,9 @@ def eval_markdown(report: dict) -> str:
                     f"{_f(m['auroc'])} | {_f(m['ap'])} | {_f(m['brier'])} | {_f(m['ece'])} |"
                 )
     if report.get("vs_anchor"):
-        model = next(m for m in report["metrics"] if m != "hgb_anchor")
+        from rtnav.train_reliability.evaluate import HGB  # evaluate imports this module lazily
+
+        model = next(m for m in report["metrics"] if m != HGB)
         lines += [
             "",
             f"AUROC of {model} minus the anchor's, with a 95% interval from a paired bootstrap "
