@@ -104,6 +104,13 @@ class BeliefConfig:
     threshold (`reliability.belief_guard`): the replacement action is read off the mode's
     continuous pose alone, and on a degenerate stretch the index can be certain while the
     offset is wrong (the model's r_pose says so). False: the belief's gate alone."""
+    target_from_own_registration: bool = True
+    """Read the bearing and distance to the target anchor (mode - 1) off the target's own
+    hypothesis when this decision registered it: the robot is then placed against the
+    target's own scan, where through the mode's offset it is placed against the mode's scan
+    and the recorded (dead-reckoned) edge mode -> target, whose execution error at a turn
+    between the two anchors puts 10-20 degree errors on the bearing at 0.5-1 m. False: always
+    the mode's offset."""
 
     def __post_init__(self) -> None:
         positive = (

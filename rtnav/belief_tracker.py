@@ -234,7 +234,8 @@ def track(
     since_fix = jnp.where(fix, 0, state.since_fix + 1).astype(jnp.int32)
     gate_ok = route_belief.gate(s, bc) & (since_fix <= bc.gate_stale) & active
     g = reliability.belief_guard(gate_ok, rel, guard, bc.override_needs_pose)
-    fields = route_belief.to_estimate_fields(post, memory)
+    own = (c.index, c.pose, usable) if bc.target_from_own_registration else None
+    fields = route_belief.to_estimate_fields(post, memory, own)
     current = fields.pop("current")
     pose = fields.pop("pose")
     new = state.replace(

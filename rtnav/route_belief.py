@@ -41,7 +41,7 @@ import jax.numpy as jnp
 from flax import struct
 from jax.scipy.special import logsumexp, ndtr
 
-from rtnav import route_estimate
+from rtnav import route_estimate, route_memory
 from rtnav.belief_config import DEFAULT_BELIEF, BeliefConfig
 from rtnav.kernels import pose2d
 from rtnav.route_memory import RouteMemory
@@ -478,14 +478,32 @@ def gate(s: BeliefSummary, config: BeliefConfig = DEFAULT_BELIEF) -> jax.Array:
     )
 
 
-def to_estimate_fields(state: BeliefState, memory: RouteMemory) -> dict[str, jax.Array]:
+def to_estimate_fields(
+    state: BeliefState,
+    memory: RouteMemory,
+    registration: tuple[jax.Array, jax.Array, jax.Array] | None = None,
+) -> dict[str, jax.Array]:
     """route_estimate fields from the mode hypothesis: `current` (the mode), `pose` (robot in
-    the odometry frame: anchor pose o the mode's offset) and route_estimate.geometry's fields
-    towards the target anchor max(mode - 1, 0) (bearing, distance, dx, dy, remaining, home...)."""
+    the odometry frame) and route_estimate.geometry's fields towards the target anchor
+    max(mode - 1, 0) (bearing, distance, dx, dy, remaining, home...).
+
+    registration: optional (window [B, W] anchors, anchor_in_scan [B, W, 3], accepted [B, W])
+    of this decision, as `correct_offsets` takes them. Where the target is among the accepted,
+    `pose` is the target's anchor pose o that registration's robot (the robot placed against
+    the target's own scan); elsewhere the mode's anchor pose o the mode's offset."""
     _check_state(state, memory)
     mode = jnp.argmax(state.log_prob, axis=-1).astype(jnp.int32)
-    anchor = jnp.take_along_axis(memory.pose, mode[:, None, None], axis=1)[:, 0]
-    off = jnp.take_along_axis(state.offset, mode[:, None, None], axis=1)[:, 0]
-    robot = pose2d.compose(anchor, off)
     target = jnp.maximum(mode - 1, 0)
+    robot = pose2d.compose(
+        route_memory.take(memory.pose, mode), route_memory.take(state.offset, mode)
+    )
+    if registration is not None:
+        window, accepted, pose = _check_window(
+            state, registration[0], registration[2], "anchor_in_scan", registration[1], last=3
+        )
+        hit = accepted & (window == target[:, None])
+        first = jnp.argmax(hit, axis=1)
+        own = pose2d.invert(jnp.take_along_axis(pose, first[:, None, None], axis=1)[:, 0])
+        own_robot = pose2d.compose(route_memory.take(memory.pose, target), own)
+        robot = jnp.where(jnp.any(hit, axis=1)[:, None], own_robot, robot)
     return dict(current=mode, pose=robot, **route_estimate.geometry(memory, robot, target))

@@ -244,6 +244,33 @@ def test_correct_offsets_from_registration():
     assert float(s.progress[0, 3]) == 0.0  # not accepted: unchanged
 
 
+def test_target_geometry_from_its_own_registration():
+    # Dead-reckoned anchor 1 recorded 0.2 m left of where its scan was taken (x = 1, y = 0);
+    # the robot is truly at x = 1.7 facing home, the mode is anchor 2 (target 1).
+    mem = straight(1, 6, [4])
+    mem = mem.replace(pose=mem.pose.at[0, 1, 1].set(0.2))
+    s = facing_home(rb.init_belief(mem))
+    s = s.replace(log_prob=jnp.log(jnp.asarray([[0.05, 0.05, 0.85, 0.05, 0.0, 0.0]])))
+    window = jnp.asarray([[2, 1]])
+    # Each anchor frame seen from the robot: anchor 2 0.3 m behind, anchor 1 0.7 m ahead.
+    anchor_in_scan = jnp.asarray([[[-0.3, 0.0, -math.pi], [0.7, 0.0, -math.pi]]])
+    both = jnp.asarray([[True, True]])
+    s = correct(s, mem, window, anchor_in_scan, both)
+    via_mode = fields(s, mem)
+    # Through the mode and the recorded edge: target 0.7 m ahead, 0.2 m to the right.
+    assert int(via_mode["anchor_index"][0]) == 1
+    np.testing.assert_allclose(float(via_mode["bearing"][0]), math.atan2(-0.2, 0.7), atol=1e-5)
+    own = fields(s, mem, (window, anchor_in_scan, both))
+    np.testing.assert_allclose(float(own["bearing"][0]), 0.0, atol=1e-5)
+    np.testing.assert_allclose(float(own["distance"][0]), 0.7, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(own["pose"][0, :2]), [1.7, 0.2], atol=1e-5)
+    assert abs(abs(float(own["pose"][0, 2])) - math.pi) < 1e-5
+    # The target's registration not accepted: the mode's geometry.
+    mode_only = fields(s, mem, (window, anchor_in_scan, jnp.asarray([[True, False]])))
+    for k in ("bearing", "distance", "pose", "home_distance"):
+        np.testing.assert_allclose(np.asarray(mode_only[k]), np.asarray(via_mode[k]), atol=1e-6)
+
+
 def test_deterministic():
     mem = straight(2, 6, [6, 5])
     delta = jnp.asarray([[0.4, 0.02, 0.05], [0.3, -0.01, -0.1]])
@@ -286,6 +313,8 @@ def test_bad_inputs_raise():
         rb.measurement_log_likelihood(jnp.zeros((2, 3)), jnp.zeros((2, 2)), jnp.ones((2, 3)))
     with pytest.raises(ValueError, match="window"):
         rb.window_top_mass(s, 9)
+    with pytest.raises(ValueError, match="anchor_in_scan"):
+        rb.to_estimate_fields(s, mem, (w, jnp.zeros((2, 3, 2)), jnp.ones((2, 3), bool)))
     with pytest.raises(ValueError, match="ahead"):
         rb.window_around_mode(s, 3, ahead=3)
     for bad in (dict(floor=1.0), dict(temperature=0.0), dict(window=2, window_ahead=2),
