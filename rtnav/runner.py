@@ -58,17 +58,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rtnav import decision, odometry, protocol, route_memory, route_tracker
+from rtnav import decision, host_leg, odometry, protocol, route_memory, route_tracker
 from rtnav.configurations import ESTIMATE_ONLINE, Configuration, row_arrays
 from rtnav.envs import lidar
 from rtnav.envs.bodies.base import Body
 from rtnav.envs.episodes import Episode
 from rtnav.envs.scenes.scene import Scene
 from rtnav.envs.world import build_world
+from rtnav.host_leg import LegContext
 from rtnav.leg_tables import episode_columns, step_columns
-from rtnav.policies.actions import STOP
 from rtnav.policies.base import OUTBOUND, RETURN, Policy
-from rtnav.protocol import END_NAMES
 from rtnav.reliability import ReliabilityModel
 from rtnav.results import RunDir
 from rtnav.rollout import (
@@ -80,7 +79,6 @@ from rtnav.rollout import (
     running,
     voxel_scan,
 )
-from rtnav.route_hint import format_hints
 from rtnav.route_tracker import DEFAULT_MODEL
 from rtnav.sharding import RowPlacement, pad_rows, take_rows
 from rtnav.tracker_config import TrackerConfig
@@ -253,31 +251,23 @@ def _result(ro, logs: dict, spec, timings: list[float], b: int) -> LegResult:
     return LegResult(final=final, logs=take_rows(logs, b, axis=1), spec=spec, seconds=timings)
 
 
-@dataclass(frozen=True)
-class LegContext:
-    """What a host policy's leg needs beyond the arrays: instructions: the batch's instruction
-    table (index = LegSpec.instruction_id); scene_ids: [B] each row's scene seed; scenes: the
-    scenes by seed (for frame providers)."""
-
-    instructions: list[str]
-    scene_ids: np.ndarray
-    scenes: dict
-
-
 def _run_leg(
     engine: Engine, world, spec, rc, ro, key, n_online, leg, progress, context=None
 ) -> LegResult:
     """Run one leg to its end: the jittable path (compiled blocks) or, for a host policy,
-    the host path (`_run_host_leg`). Both run whole blocks of `runner.block_chunks` chunks."""
-    if not engine.policy.jittable:
-        if context is None:
-            raise ValueError("a host policy's leg needs its LegContext (instructions, scenes)")
-        return _run_host_leg(engine, world, spec, rc, ro, key, n_online, leg, progress, context)
+    the host path (rtnav.host_leg). Both run whole blocks of `runner.block_chunks` chunks."""
+    if not engine.policy.jittable and context is None:
+        raise ValueError("a host policy's leg needs its LegContext (instructions, scenes)")
     max_chunks = _max_chunks(engine, leg)
     # Commit every input to the devices: jit keys its cache on commitment, and outputs come
     # back committed, so uncommitted first inputs would compile the block twice.
     leg_spec = spec
     args, shardings, b = _place(engine, world, spec, rc, ro, key)
+    if not engine.policy.jittable:
+        ro, stacked, timings = host_leg.run_blocks(
+            engine, args, shardings, n_online, leg, max_chunks, progress, context
+        )
+        return _result(ro, stacked, leg_spec, timings, b)
     world, spec, rc, ro, key = args
     shared = engine.rows().replicated
     t0 = jax.device_put(jnp.int32(0), shared)
@@ -299,127 +289,6 @@ def _run_leg(
             progress(engine.runner.block_chunks)
     stacked = {k: np.concatenate([lg[k] for lg in logs], axis=0) for k in logs[0]}
     return _result(ro, stacked, leg_spec, timings, b)
-
-
-def _host_hints(hint) -> list[str | None]:
-    """The D1 text of each row of a numpy HintFields sub-batch, None where not shown."""
-    return [text if text else None for text in format_hints(hint)]
-
-
-def _host_decision(d, b: int, name: str) -> tuple[np.ndarray, ...]:
-    """(kind, chunks, infra_failed, reason) [b] of a host policy's answer, checked."""
-    try:
-        kind, chunks = np.asarray(d.kind), np.asarray(d.chunks)
-    except AttributeError as err:
-        raise TypeError(f"policy {name!r}: act_host must return kind and chunks ({err})") from err
-    infra = getattr(d, "infra_failed", None)
-    infra = np.zeros((b,), bool) if infra is None else np.asarray(infra)
-    reason = getattr(d, "reason", None)
-    reason = np.zeros((b,), np.int32) if reason is None else np.asarray(reason)
-    named = (("kind", kind), ("chunks", chunks), ("infra_failed", infra), ("reason", reason))
-    for field_name, a in named:
-        if a.shape != (b,):
-            raise ValueError(
-                f"policy {name!r}: act_host returned {field_name} of shape {a.shape} for {b} rows"
-            )
-    if infra.dtype != bool:
-        raise ValueError(f"policy {name!r}: infra_failed must be bool, got {infra.dtype}")
-    # Failed rows' actions are placeholders: keep them out of the rollout's inputs.
-    kind = np.where(infra, STOP, kind).astype(np.int32)
-    chunks = np.where(infra, 0, chunks).astype(np.int32)
-    return kind, chunks, infra, reason.astype(np.int32)
-
-
-def _gather(tree, rows: np.ndarray):
-    """Host copies of a pytree's rows [b] (numpy leaves)."""
-    return jax.tree.map(lambda x: np.asarray(x)[rows], tree)
-
-
-def _ask_policy(engine: Engine, pre, rows: np.ndarray, k_pol, seconds: float, table: list[str]):
-    """One act_host call on the deciding rows: (kind, chunks, infra_failed, reason) [b]."""
-    policy = engine.policy
-    obs = _gather(pre.obs, rows)
-    hints = _host_hints(_gather(pre.hint, rows))
-    instructions = [table[int(i)] for i in np.asarray(obs.instruction_id)]
-    images = None
-    if policy.needs_rgb:
-        changed = rows[np.asarray(obs.leg_step) == 0]
-        images = engine.frames(rows, np.asarray(obs.pose), seconds, changed)
-    d = policy.act_host(obs, instructions, hints, images, row_ids=rows, key=k_pol)
-    return _host_decision(d, rows.size, policy.name)
-
-
-def _run_host_leg(
-    engine: Engine, world, spec, rc, ro, key, n_online, leg, progress, context: LegContext
-) -> LegResult:
-    """The host path of a leg: per chunk pre (jit) -> act_host on the deciding rows -> post
-    (jit), in blocks of runner.block_chunks chunks like the jittable path (so both end after
-    the same number of chunks)."""
-    policy, frames = engine.policy, engine.frames
-    if policy.needs_rgb and frames is None:
-        raise ValueError(
-            f"policy {policy.name!r} needs RGB frames but the engine has no frame provider "
-            "(set Engine.frames, see rtnav.runner)"
-        )
-    pre_fn, post_fn = engine.host_step(n_online)
-    max_chunks = _max_chunks(engine, leg)
-    leg_spec = spec
-    args, shardings, b_real = _place(engine, world, spec, rc, ro, key)
-    world, spec, rc, ro, key = args
-    b = int(ro.leg_step.shape[0])
-    shared, by_row = engine.rows().replicated, engine.rows().rows()
-    table = list(context.instructions)
-    if frames is not None and hasattr(frames, "start_leg"):
-        frames.start_leg(np.asarray(context.scene_ids), context.scenes, leg)
-    end_rows = getattr(policy, "end_rows", None)
-    active = np.asarray(ro.status.active)
-    logs: list[dict] = []
-    timings: list[float] = []
-    t = 0
-    while t == 0 or (t < max_chunks and bool(running(ro))):
-        tic = time.perf_counter()
-        for j in range(engine.runner.block_chunks):
-            tt = jax.device_put(jnp.int32(t + j), shared)
-            pre_args = (world, spec, rc, ro, key, tt)
-            pre, k_pol = engine.placed("pre", pre_fn, (*shardings, shared), pre_args, b)(*pre_args)
-            deciding = np.asarray(pre.deciding)
-            rows = np.flatnonzero(deciding)
-            kind = np.zeros((b,), np.int32)
-            chunks = np.zeros((b,), np.int32)
-            infra = np.zeros((b,), bool)
-            reason = np.zeros((b,), np.int32)
-            seconds = (t + j) * engine.protocol.chunk_seconds
-            if frames is not None and hasattr(frames, "capture"):
-                watching = np.flatnonzero(active & ~deciding)
-                if watching.size:
-                    pose = np.asarray(pre.true_pose)[watching]
-                    frames.capture(watching, pose, seconds)
-            if rows.size:
-                kind[rows], chunks[rows], infra[rows], reason[rows] = _ask_policy(
-                    engine, pre, rows, k_pol, seconds, table
-                )
-            inputs = jax.device_put((kind, chunks, infra, reason), by_row)
-            post_args = (world, spec, rc, ro, pre, *inputs, key, tt)
-            post = post_fn
-            if engine.rows().count > 1:  # compiled for the shardings the first time
-                post_sh = (*shardings[:4], engine.rows().by_shape(pre, b))
-                post_sh += (by_row,) * len(inputs) + (shared, shared)
-                post = engine.placed("post", post_fn, post_sh, post_args, b)
-            ro, log = post(*post_args)
-            logs.append(log)
-            now = np.asarray(ro.status.active)
-            ended = np.flatnonzero(active & ~now)
-            if ended.size and end_rows is not None:
-                reasons = np.asarray(ro.status.end_reason)[ended]
-                end_rows(ended, [{"end_reason": END_NAMES[int(r)]} for r in reasons])
-            active = now
-        timings.append(time.perf_counter() - tic)
-        t += engine.runner.block_chunks
-        if progress is not None:
-            progress(engine.runner.block_chunks)
-    host_logs = [jax.tree.map(np.asarray, lg) for lg in logs]
-    stacked = {k: np.stack([lg[k] for lg in host_logs], axis=0) for k in host_logs[0]}
-    return _result(ro, stacked, leg_spec, timings, b_real)
 
 
 def _first_state(body: Body, lidar_cfg, memory_cfg, world, starts, k_body, k_scan):
