@@ -6,13 +6,15 @@
 From the run's tables, per configuration (Return decisions only):
 - authorised: share of Return decisions whose hint was shown (relocalisation gate and guard
   passed; the hint and the arbiter share that authorisation);
-- overrides and their correctness: is the replacement (the estimated bearing's class) in the
-  true directional class of the estimated target's true bearing (the paper's post-hoc check,
-  `true_bearing`), and, stricter, of the target by true progress (`true_target_bearing`: a
-  wrong anchor index counts against the override); also the check on the executed `kind`
-  as rtnav.report prints it (stuck recovery or the verifier may replace an override after it);
+- overrides and their correctness (with a Clopper-Pearson 95 % interval): is the
+  replacement (the estimated bearing's class) in the true directional class of the estimated
+  target's true bearing (the paper's post-hoc check, `true_bearing`), and, stricter, of the
+  target by true progress (`true_target_bearing`: a wrong anchor index counts against the
+  override); also the check on the executed `kind` as rtnav.report prints it (stuck recovery
+  or the verifier may replace an override after it);
 - anchor-index error: estimated target minus the target by true progress (median of |err|,
-  share of 0);
+  share of 0); bearing error: |estimated - true bearing| to the target where the index is
+  right and the target is beyond the arbiter's 0.35 m (median, 90th percentile, degrees);
 - SR_ret|out (Table I) and its gap to full_oracle (paired McNemar p on the common Outbound).
 Then the per-decision cost on this machine: the paper-style tracker's and the belief
 tracker's jitted decision on the same synthetic batch (paper defaults: K = 64 anchors of 512
@@ -81,6 +83,11 @@ def decision_figures(steps: dict, name: str) -> dict:
             float((executed & over).sum() / over.sum()) if over.any() else None
         ),
     }
+    if over.any():
+        from scipy.stats import binomtest
+
+        ci = binomtest(int((agree & over).sum()), int(over.sum())).proportion_ci(0.95)
+        out["override_correct_ci95"] = [float(ci.low), float(ci.high)]  # Clopper-Pearson
     if "true_target_bearing" in steps:
         strict = np.asarray(override_agrees(replacement, steps["true_target_bearing"][sel]))
         out["override_correct_true_target"] = (
@@ -92,6 +99,16 @@ def decision_figures(steps: dict, name: str) -> dict:
         out["anchor_index_error_zero_fraction"] = float((err == 0).mean())
         out["anchor_index_error_mean"] = float(err.mean())
         out["anchor_index_error_ahead_fraction"] = float((err < 0).mean())  # lead: target ahead
+    if "true_anchor_index" in steps and "true_distance" in steps:
+        # The estimate's own geometry where its target is the true one and arbitration acts.
+        right = (steps["anchor_index"][sel] == steps["true_anchor_index"][sel]) & (
+            steps["true_distance"][sel] > DEFAULT_ARBITER.min_target_distance
+        )
+        d = steps["bearing"][sel][right] - steps["true_bearing"][sel][right]
+        err = np.degrees(np.abs(np.angle(np.exp(1j * d))))
+        if err.size:
+            out["bearing_error_deg_median"] = float(np.median(err))
+            out["bearing_error_deg_q90"] = float(np.quantile(err, 0.9))
     if "belief_gate" in steps and np.isfinite(steps["belief_gate"][sel]).any():
         out["belief_gate_fraction"] = float(np.nanmean(steps["belief_gate"][sel]))
         out["belief_mode_mass_median"] = float(np.nanmedian(steps["belief_mode_mass"][sel]))

@@ -25,6 +25,11 @@ class ArbiterConfig:
 
     forward_deg: float = 15.0  # |bearing| <= this: desired class is forward
     conflict_deg: float = 30.0  # forward proposal conflicts with a turn target only beyond this
+    # Ours (paper: 0): a turn towards the target's side conflicts with a forward target only at
+    # |bearing| <= forward_deg - this: a dead band where an estimate within its own error of
+    # the class boundary leaves the VLA's turn alone (the paper's forward proposals have one,
+    # 15-30 deg). A turn away from the target conflicts as in the paper.
+    turn_margin_deg: float = 0.0
     corridor_length: float = 1.0  # m; the corridor is min(target distance, this) long
     corridor_half_width: float = 0.42  # m; 0.30 m body half-width + 0.12 m margin
     min_target_distance: float = 0.35  # m; arbitration off within this of the target anchor
@@ -37,6 +42,7 @@ class ArbiterConfig:
         checks = {
             "forward_deg": (0.0, 180.0),
             "conflict_deg": (0.0, 180.0),
+            "turn_margin_deg": (0.0, 180.0),
             "corridor_length": (0.0, 100.0),
             "corridor_half_width": (0.0, 100.0),
             "min_target_distance": (0.0, 100.0),
@@ -79,8 +85,9 @@ def conflicts(
 ) -> jnp.ndarray:
     """Conflict of a VLA action with a body-frame bearing (rad, + left). [B] -> [B] bool.
 
-    Opposite turns and any turn for a forward target conflict; a forward proposal conflicts
-    with a turn target only when |bearing| >= conflict_deg. STOP never conflicts.
+    Opposite turns and any turn for a forward target conflict, except a turn towards the
+    target's side at |bearing| > forward_deg - turn_margin_deg (paper: 0); a forward proposal
+    conflicts with a turn target only when |bearing| >= conflict_deg. STOP never conflicts.
     """
     vla_kind = jnp.asarray(vla_kind, jnp.int32)
     bearing = jnp.asarray(bearing, jnp.float32)
@@ -89,7 +96,13 @@ def conflicts(
     opposite = ((vla_kind == LEFT) & (desired == RIGHT)) | ((vla_kind == RIGHT) & (desired == LEFT))
     wide = jnp.abs(bearing) >= jnp.deg2rad(jnp.asarray(config.conflict_deg, jnp.float32))
     forward_vs_turn = (vla_kind == FORWARD) & (desired != FORWARD) & wide
-    return opposite | (turn & (desired == FORWARD)) | forward_vs_turn
+    inner = jnp.asarray(config.forward_deg, jnp.float32) - jnp.asarray(
+        config.turn_margin_deg, jnp.float32
+    )
+    towards = ((vla_kind == LEFT) & (bearing > 0)) | ((vla_kind == RIGHT) & (bearing < 0))
+    narrow = jnp.abs(bearing) <= jnp.deg2rad(inner)
+    turn_vs_forward = turn & (desired == FORWARD) & (narrow | ~towards)
+    return opposite | turn_vs_forward | forward_vs_turn
 
 
 def corridor_blocked(

@@ -37,6 +37,9 @@ class Configuration:
     r_bearing: float = 0.68
     r_distance: float = 0.74
     belief: bool = False  # ours: the online estimate comes from the temporal route belief
+    # Ours (paper: 0): the arbiter's dead band inside the forward class for turn proposals
+    # (action_arbiter.ArbiterConfig.turn_margin_deg), degrees.
+    turn_margin_deg: float = 0.0
 
     def __post_init__(self) -> None:
         if self.estimate not in (ESTIMATE_NONE, ESTIMATE_ORACLE, ESTIMATE_ONLINE):
@@ -48,6 +51,11 @@ class Configuration:
         uses_memory = self.hint or self.arbiter or self.verifier or self.follower
         if uses_memory and self.estimate == ESTIMATE_NONE:
             raise ValueError(f"configuration {self.name!r}: its interfaces need an estimate")
+        if not 0.0 <= self.turn_margin_deg <= 15.0:
+            raise ValueError(
+                f"configuration {self.name!r}: turn_margin_deg must be in [0, 15], got "
+                f"{self.turn_margin_deg}"
+            )
         for field in ("reloc_confidence", "r_pose", "r_bearing", "r_distance"):
             v = getattr(self, field)
             if not 0.0 <= v <= 1.0:
@@ -82,6 +90,7 @@ BUILTIN: dict[str, Configuration] = {
             verifier=True,
             stuck_recovery=True,
             belief=True,
+            turn_margin_deg=2.0,
         ),
         Configuration(
             "no_gate",
@@ -157,6 +166,7 @@ def row_arrays(configs: list[Configuration], index: np.ndarray) -> dict[str, np.
     )  # fmt: skip
     out = {f: np.array([getattr(configs[i], f) for i in index]) for f in fields}
     out["reloc_confidence"] = np.array([configs[i].reloc_confidence for i in index], np.float32)
+    out["turn_margin_deg"] = np.array([configs[i].turn_margin_deg for i in index], np.float32)
     out["thresholds"] = np.array(
         [[configs[i].r_pose, configs[i].r_bearing, configs[i].r_distance] for i in index],
         np.float32,

@@ -36,11 +36,14 @@ class RowConfig:
     reloc_confidence: jnp.ndarray
     thresholds: jnp.ndarray
     belief: jnp.ndarray  # bool: an online row's estimate comes from the route belief
+    turn_margin_deg: jnp.ndarray  # float: the arbiter's turn dead band (ArbiterConfig)
 
     @classmethod
     def from_arrays(cls, arrays: dict) -> RowConfig:
-        """From configurations.row_arrays (arrays without "belief": no belief rows)."""
+        """From configurations.row_arrays (arrays without "belief": no belief rows; without
+        "turn_margin_deg": the paper's arbiter)."""
         belief = arrays.get("belief", np.zeros(np.shape(arrays["estimate"]), bool))
+        margin = arrays.get("turn_margin_deg", np.zeros(np.shape(arrays["estimate"])))
         return cls(
             estimate=jnp.asarray(arrays["estimate"], jnp.int32),
             hint=jnp.asarray(arrays["hint"], bool),
@@ -52,6 +55,7 @@ class RowConfig:
             reloc_confidence=jnp.asarray(arrays["reloc_confidence"], jnp.float32),
             thresholds=jnp.asarray(arrays["thresholds"], jnp.float32),
             belief=jnp.asarray(belief, bool),
+            turn_margin_deg=jnp.asarray(margin, jnp.float32),
         )
 
 
@@ -138,6 +142,7 @@ def after_policy(
         authorised(est, rc),
         guard_ok=est.guard.override,
         enabled=rc.arbiter & in_return,
+        config=action_arbiter.ArbiterConfig(turn_margin_deg=rc.turn_margin_deg),
     )
     stuck, stuck_state = stuck_recovery.recover(
         states.stuck,

@@ -126,6 +126,25 @@ def test_per_row_config(arbitrate_jit):
     assert [R(int(r)) for r in d.reason] == [R.ARB_CONSISTENT, R.ARB_OVERRIDDEN]
 
 
+def test_turn_margin_is_a_dead_band_for_turn_proposals_only(arbitrate_jit):
+    # A RIGHT at -14 and at -12.9 degree (forward class), a LEFT at -14 (away from the target's
+    # side) and a FORWARD at -16 (turn class, below conflict_deg): with a 2 deg margin the RIGHT
+    # at -14 no longer conflicts; the other turns do, as without one.
+    rows = [
+        ((RIGHT, 1), -14.0, 2.0, FREE, True, True, True, None, None),
+        ((RIGHT, 1), -12.9, 2.0, FREE, True, True, True, None, None),
+        ((LEFT, 1), -14.0, 2.0, FREE, True, True, True, None, None),
+        ((FORWARD, 1), -16.0, 2.0, FREE, True, True, True, None, None),
+    ]
+    inputs = _pack(rows)
+    paper = jax.jit(arbitrate)(**inputs, config=ArbiterConfig())
+    banded = jax.jit(arbitrate)(**inputs, config=ArbiterConfig(turn_margin_deg=jnp.full(4, 2.0)))
+    o, c = R.ARB_OVERRIDDEN, R.ARB_CONSISTENT
+    assert [R(int(r)) for r in paper.reason] == [o, o, o, c]
+    assert [R(int(r)) for r in banded.reason] == [c, o, o, c]
+    assert [int(k) for k in banded.kind] == [RIGHT, FORWARD, FORWARD, FORWARD]
+
+
 def _corridor_reference(bearing, distance, points, mask, cfg):
     """Rectangle containment by matplotlib's polygon test (independent of the rotation maths)."""
     length = min(distance, cfg.corridor_length)
@@ -258,5 +277,7 @@ def test_bad_input():
         ArbiterConfig(z_min=2.0)
     with pytest.raises(ValueError, match="turn_chunks"):
         ArbiterConfig(turn_chunks=4)
+    with pytest.raises(ValueError, match="turn_margin_deg"):
+        ArbiterConfig(turn_margin_deg=-1.0)
     with pytest.raises(ValueError, match="points must be"):
         corridor_blocked(jnp.zeros(1), jnp.ones(1), jnp.zeros((1, 4, 3)), jnp.ones((1, 4), bool))

@@ -25,6 +25,13 @@ def test_paper_rows_resolve_with_their_interfaces():
     arrays = C.row_arrays(rows, np.array([0, 4, 4]))
     np.testing.assert_array_equal(arrays["hint"], [False, True, True])
     np.testing.assert_allclose(arrays["thresholds"][1], [0.70, 0.68, 0.74])
+    # The paper's arbiter everywhere; the belief row carries its turn dead band.
+    np.testing.assert_array_equal(arrays["turn_margin_deg"], [0.0, 0.0, 0.0])
+    belief = C.row_arrays(C.resolve("online,online_belief"), np.array([0, 1]))
+    assert belief["turn_margin_deg"].tolist() == [0.0, C.BUILTIN["online_belief"].turn_margin_deg]
+    assert C.BUILTIN["online_belief"].turn_margin_deg > 0
+    with pytest.raises(ValueError, match="turn_margin_deg"):
+        C.Configuration("x", turn_margin_deg=20.0)
 
 
 def test_threshold_copies_and_bad_names():
