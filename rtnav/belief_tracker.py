@@ -34,7 +34,14 @@ import math
 import jax
 import jax.numpy as jnp
 
-from rtnav import belief_features, feature_windows, reliability, route_belief, route_memory
+from rtnav import (
+    belief_features,
+    belief_readout,
+    feature_windows,
+    reliability,
+    route_belief,
+    route_memory,
+)
 from rtnav import tracker_candidates as cand
 from rtnav.kernels import icp, pose2d
 from rtnav.odometry import Odometry
@@ -177,7 +184,7 @@ def track(
         path = jnp.where(measured, jnp.hypot(delta[:, 0], delta[:, 1]), path)
     pred = route_belief.predict(state.belief, memory, delta, bc, distance=path)
     pred = _merge_belief(active, pred, state.belief)
-    s_pred = route_belief.summary(pred, bc)
+    s_pred = belief_readout.summary(pred, bc)
     mode = s_pred.mode
     mode_offset = jnp.take_along_axis(pred.offset, mode[:, None, None], axis=1)[:, 0]
     mode_robot = pose2d.compose(route_memory.take(memory.pose, mode), mode_offset)
@@ -228,14 +235,14 @@ def track(
     post = _merge_belief(active, post, state.belief)
 
     # 6. Estimate and the belief's own gate.
-    s = route_belief.summary(post, bc)
+    s = belief_readout.summary(post, bc)
     good = usable & (c.confidence >= bc.good_confidence)
     fix = jnp.any(good & (jnp.abs(c.index - s.mode[:, None]) <= bc.agreement_radius), axis=1)
     since_fix = jnp.where(fix, 0, state.since_fix + 1).astype(jnp.int32)
-    gate_ok = route_belief.gate(s, bc) & (since_fix <= bc.gate_stale) & active
+    gate_ok = belief_readout.gate(s, bc) & (since_fix <= bc.gate_stale) & active
     g = reliability.belief_guard(gate_ok, rel, guard, bc.override_needs_pose)
     own = (c.index, c.pose, usable) if bc.target_from_own_registration else None
-    fields = route_belief.to_estimate_fields(post, memory, own)
+    fields = belief_readout.to_estimate_fields(post, memory, own)
     current = fields.pop("current")
     pose = fields.pop("pose")
     new = state.replace(

@@ -200,7 +200,7 @@ def belief_guard(
 ) -> GuardDecision:
     """Guard of rows whose route estimate comes from the route belief (rtnav.belief_tracker).
 
-    belief_ok [B] bool: the belief's own reliability gate (route_belief.gate: one mode, mass
+    belief_ok [B] bool: the belief's own reliability gate (belief_readout.gate: one mode, mass
     agreeing with it, low entropy, recently registered). It authorises the hint, the forced
     stop and the stop veto in GATE_JOINT and GATE_PER_COMPONENT modes (which anchor the robot
     is at is one signal, not three); GATE_NONE rows are authorised throughout. The override

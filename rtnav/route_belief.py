@@ -32,6 +32,7 @@ every step) keeps every hypothesis alive so the filter can recover.
 
 Unrecorded slots (k >= count) have log-probability -inf and never receive mass; padding K
 changes nothing. A row with no anchors has no mass (its summary reports mode 0, mass 0).
+The belief's own reliability and the route estimate read off it: rtnav.belief_readout.
 """
 
 from __future__ import annotations
@@ -41,7 +42,6 @@ import jax.numpy as jnp
 from flax import struct
 from jax.scipy.special import logsumexp, ndtr
 
-from rtnav import route_estimate, route_memory
 from rtnav.belief_config import DEFAULT_BELIEF, BeliefConfig
 from rtnav.kernels import pose2d
 from rtnav.route_memory import RouteMemory
@@ -68,17 +68,6 @@ class BeliefState:
     def prob(self) -> jax.Array:
         """[B, K] probabilities (0 on unrecorded slots)."""
         return jnp.exp(self.log_prob)
-
-
-@struct.dataclass
-class BeliefSummary:
-    """Reliability of the belief itself, all [B]."""
-
-    mode: jax.Array  # int32 anchor of highest mass
-    mode_mass: jax.Array  # its probability
-    entropy: jax.Array  # normalised by log(recorded anchors), in [0, 1]; 0 with one anchor
-    modes: jax.Array  # int32 local maxima holding >= mode_threshold
-    agreement: jax.Array  # mass within agreement_radius anchors of the mode
 
 
 def _normalise(logp: jax.Array, valid: jax.Array) -> jax.Array:
@@ -122,7 +111,8 @@ def init_belief(memory: RouteMemory, odom_pose: jax.Array | None = None) -> Beli
     )
 
 
-def _check_state(state: BeliefState, memory: RouteMemory) -> None:
+def check_state(state: BeliefState, memory: RouteMemory) -> None:
+    """Raises ValueError unless the belief's [B, K] matches the memory's anchor slots."""
     b, k = state.log_prob.shape
     if memory.pose.shape[:2] != (b, k):
         raise ValueError(
@@ -230,7 +220,7 @@ def predict(
     nothing). distance: [B] m of path travelled (e.g. the odometry distance increase), which
     sets the spread; None: the chord hypot(dx, dy) of odom_delta.
     """
-    _check_state(state, memory)
+    check_state(state, memory)
     b = state.log_prob.shape[0]
     odom_delta = jnp.asarray(odom_delta, jnp.float32)
     if odom_delta.shape != (b, 3):
@@ -254,12 +244,14 @@ def rebin(state: BeliefState, memory: RouteMemory, config: BeliefConfig = DEFAUL
     """Moves each hypothesis' mass to the cell its progress lies in, without motion or floor
     (after `correct_offsets`: a registration that places the robot past its anchor's cell
     hands that anchor's mass to the next one)."""
-    _check_state(state, memory)
+    check_state(state, memory)
     zero = jnp.zeros(state.log_prob.shape[:1], jnp.float32)
     return _redistribute(state, memory, state.progress, zero, config, floor=False)
 
 
-def _check_window(state: BeliefState, window, valid, name: str, values, last: int | None = None):
+def check_window(state: BeliefState, window, valid, name: str, values, last: int | None = None):
+    """Checked (window [B, W] int32, valid [B, W] bool, values [B, W] or [B, W, last] f32);
+    `name` names `values` in the error."""
     b = state.log_prob.shape[0]
     window = jnp.asarray(window)
     if window.ndim != 2 or window.shape[0] != b:
@@ -297,7 +289,7 @@ def update(
     then the floor. temperature: [B] per row (`temperature_from_reliability`); None: config's.
     Duplicate window entries count once (the first).
     """
-    window, valid, ll = _check_window(state, window, valid, "log_likelihood", log_likelihood)
+    window, valid, ll = check_window(state, window, valid, "log_likelihood", log_likelihood)
     b = ll.shape[0]
     if temperature is None:
         t = jnp.full((b,), config.temperature, jnp.float32)
@@ -383,8 +375,8 @@ def correct_offsets(
     registration (anchor_in_scan [B, W, 3], the anchor frame in the scan frame, as
     tracker_candidates.Candidates.pose) was accepted [B, W] bool get offset = inv(pose) and
     progress = its projection on the Return direction at the anchor. Masses are unchanged."""
-    _check_state(state, memory)
-    window, accepted, pose = _check_window(
+    check_state(state, memory)
+    window, accepted, pose = check_window(
         state, window, accepted, "anchor_in_scan", anchor_in_scan, last=3
     )
     onehot = _scatter_mask(state, window, accepted)  # [B, W, K]
@@ -442,68 +434,3 @@ def window_top_mass(
     away = jnp.abs(ks - mode) + 0.5 * (ks > mode)
     score, idx = jax.lax.top_k(state.log_prob - lam * away, w)
     return idx.astype(jnp.int32), jnp.isfinite(score)
-
-
-def summary(state: BeliefState, config: BeliefConfig = DEFAULT_BELIEF) -> BeliefSummary:
-    """Mode, its mass, normalised entropy, number of modes and agreement of every row."""
-    p = state.prob
-    k = p.shape[1]
-    mode = jnp.argmax(state.log_prob, axis=-1).astype(jnp.int32)
-    mode_mass = jnp.take_along_axis(p, mode[:, None], axis=1)[:, 0]
-    plogp = jnp.where(p > 0, p * state.log_prob, 0.0)
-    n = jnp.sum(state.valid, axis=-1)
-    entropy = jnp.where(
-        n > 1, -jnp.sum(plogp, axis=-1) / jnp.log(jnp.maximum(n, 2).astype(p.dtype)), 0.0
-    )
-    pad = jnp.zeros_like(p[:, :1])
-    left = jnp.concatenate([pad, p[:, :-1]], axis=1)
-    right = jnp.concatenate([p[:, 1:], pad], axis=1)
-    # Strict on one side so a plateau of two equal neighbours is one mode.
-    peak = (p > left) & (p >= right) & (p >= config.mode_threshold) & state.valid
-    near = jnp.abs(jnp.arange(k)[None, :] - mode[:, None]) <= config.agreement_radius
-    return BeliefSummary(
-        mode=mode,
-        mode_mass=mode_mass,
-        entropy=jnp.clip(entropy, 0.0, 1.0),
-        modes=jnp.sum(peak, axis=-1).astype(jnp.int32),
-        agreement=jnp.sum(jnp.where(near, p, 0.0), axis=-1),
-    )
-
-
-def gate(s: BeliefSummary, config: BeliefConfig = DEFAULT_BELIEF) -> jax.Array:
-    """[B] bool: the belief is trustworthy (one mode, agreement >= gate_agreement, normalised
-    entropy <= gate_entropy)."""
-    return (
-        (s.modes == 1) & (s.agreement >= config.gate_agreement) & (s.entropy <= config.gate_entropy)
-    )
-
-
-def to_estimate_fields(
-    state: BeliefState,
-    memory: RouteMemory,
-    registration: tuple[jax.Array, jax.Array, jax.Array] | None = None,
-) -> dict[str, jax.Array]:
-    """route_estimate fields from the mode hypothesis: `current` (the mode), `pose` (robot in
-    the odometry frame) and route_estimate.geometry's fields towards the target anchor
-    max(mode - 1, 0) (bearing, distance, dx, dy, remaining, home...).
-
-    registration: optional (window [B, W] anchors, anchor_in_scan [B, W, 3], accepted [B, W])
-    of this decision, as `correct_offsets` takes them. Where the target is among the accepted,
-    `pose` is the target's anchor pose o that registration's robot (the robot placed against
-    the target's own scan); elsewhere the mode's anchor pose o the mode's offset."""
-    _check_state(state, memory)
-    mode = jnp.argmax(state.log_prob, axis=-1).astype(jnp.int32)
-    target = jnp.maximum(mode - 1, 0)
-    robot = pose2d.compose(
-        route_memory.take(memory.pose, mode), route_memory.take(state.offset, mode)
-    )
-    if registration is not None:
-        window, accepted, pose = _check_window(
-            state, registration[0], registration[2], "anchor_in_scan", registration[1], last=3
-        )
-        hit = accepted & (window == target[:, None])
-        first = jnp.argmax(hit, axis=1)
-        own = pose2d.invert(jnp.take_along_axis(pose, first[:, None, None], axis=1)[:, 0])
-        own_robot = pose2d.compose(route_memory.take(memory.pose, target), own)
-        robot = jnp.where(jnp.any(hit, axis=1)[:, None], own_robot, robot)
-    return dict(current=mode, pose=robot, **route_estimate.geometry(memory, robot, target))

@@ -56,8 +56,11 @@ def test_online_belief_configuration_rows():
     configs = configurations.resolve("online,online_belief")
     assert [c.belief for c in configs] == [False, True]
     on, bel = configs
-    # Same interfaces and thresholds as the paper's online row; only the estimate differs.
-    assert {**on.to_dict(), "name": "", "belief": True} == {**bel.to_dict(), "name": ""}
+    # Same interfaces and thresholds as the paper's online row; only the estimate and the
+    # arbiter's turn dead band differ.
+    assert bel.turn_margin_deg > 0 and on.turn_margin_deg == 0
+    ours = {"name": "", "belief": True, "turn_margin_deg": bel.turn_margin_deg}
+    assert {**on.to_dict(), **ours} == {**bel.to_dict(), "name": ""}
     rc = decision.RowConfig.from_arrays(configurations.row_arrays(configs, np.array([0, 1, 1])))
     assert np.asarray(rc.belief).tolist() == [False, True, True]
     arrays = configurations.row_arrays(configs[:1], np.array([0]))

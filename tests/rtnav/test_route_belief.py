@@ -14,6 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.stats import norm, truncnorm
 
+from rtnav import belief_readout as br
 from rtnav import route_belief as rb
 from rtnav import route_memory as rm
 
@@ -27,9 +28,9 @@ update = partial(jax.jit, static_argnames="cfg")(
 )
 rebin = partial(jax.jit, static_argnames="cfg")(lambda s, m, cfg=CFG: rb.rebin(s, m, cfg))
 correct = jax.jit(rb.correct_offsets)
-summary = jax.jit(lambda s: rb.summary(s, CFG))
-gate = jax.jit(lambda s: rb.gate(rb.summary(s, CFG), CFG))
-fields = jax.jit(rb.to_estimate_fields)
+summary = jax.jit(lambda s: br.summary(s, CFG))
+gate = jax.jit(lambda s: br.gate(br.summary(s, CFG), CFG))
+fields = jax.jit(br.to_estimate_fields)
 top_mass = partial(jax.jit, static_argnums=(1, 2))(rb.window_top_mass)
 around = partial(jax.jit, static_argnums=(1,))(rb.window_around_mode)
 
@@ -314,7 +315,7 @@ def test_bad_inputs_raise():
     with pytest.raises(ValueError, match="window"):
         rb.window_top_mass(s, 9)
     with pytest.raises(ValueError, match="anchor_in_scan"):
-        rb.to_estimate_fields(s, mem, (w, jnp.zeros((2, 3, 2)), jnp.ones((2, 3), bool)))
+        br.to_estimate_fields(s, mem, (w, jnp.zeros((2, 3, 2)), jnp.ones((2, 3), bool)))
     with pytest.raises(ValueError, match="ahead"):
         rb.window_around_mode(s, 3, ahead=3)
     for bad in (dict(floor=1.0), dict(temperature=0.0), dict(window=2, window_ahead=2),
