@@ -111,6 +111,13 @@ class BeliefConfig:
     and the recorded (dead-reckoned) edge mode -> target, whose execution error at a turn
     between the two anchors puts 10-20 degree errors on the bearing at 0.5-1 m. False: always
     the mode's offset."""
+    target_skips_consistency: bool = True
+    """For that read-out only, the target's registration counts without the consistency check
+    when it is confident (>= good_confidence) and unimodal: the target hypothesis' prediction
+    comes through the same dead-reckoned edge, so a bad edge makes its correct fit look
+    inconsistent at every decision (episode 458 of the office benchmark: confidence 1.0, 0.5
+    deg of yaw but 0.7-0.8 m of translation from the prediction, rejected for 30 decisions).
+    The belief itself (masses, offsets) still takes only consistent registrations."""
 
     def __post_init__(self) -> None:
         positive = (

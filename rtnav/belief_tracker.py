@@ -241,7 +241,13 @@ def track(
     since_fix = jnp.where(fix, 0, state.since_fix + 1).astype(jnp.int32)
     gate_ok = belief_readout.gate(s, bc) & (since_fix <= bc.gate_stale) & active
     g = reliability.belief_guard(gate_ok, rel, guard, bc.override_needs_pose)
-    own = (c.index, c.pose, usable) if bc.target_from_own_registration else None
+    own = None
+    if bc.target_from_own_registration:
+        readable = usable
+        if bc.target_skips_consistency:
+            confident = c.accepted & ~c.multimodal & (c.confidence >= bc.good_confidence)
+            readable = usable | (c.valid & confident)
+        own = (c.index, c.pose, readable)
     fields = belief_readout.to_estimate_fields(post, memory, own)
     current = fields.pop("current")
     pose = fields.pop("pose")
