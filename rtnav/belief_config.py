@@ -52,6 +52,14 @@ class BeliefConfig:
     """`window_top_mass` ranks anchors by log-mass minus this x their index distance from the
     mode: anchors of equal mass (the floor) are taken nearest the mode first, while any
     anchor holding real mass (a second mode) still wins over the floor."""
+    window_includes_target: bool = False
+    """The window always holds the predicted mode's target (mode - 1), in place of its
+    lowest-ranked anchor: floor anchors with a little evidence can outrank the target, whose
+    own registration the estimate reads (`target_from_own_registration`). Off by default: on
+    the office benchmark's seeds 0 and 2 (48 episodes each) it halved the bearing error's 90th
+    percentile (5.3 -> 2.3 and 4.5 -> 2.0 deg) but left override correctness where it was
+    (96.0 -> 96.3 %, 97.8 -> 97.5 %) and SR two episodes lower on both (39 -> 37 of 46,
+    33 -> 31 of 43; not significant, but one direction)."""
     yaw_offsets_deg: tuple[float, ...] = (-10.0, 0.0, 10.0)
     """Seeds per candidate while tracking: yaw offsets around the hypothesis' predicted pose
     (its offset is corrected by every accepted registration, so a narrow fan suffices)."""

@@ -192,6 +192,9 @@ def track(
 
     # 2-3. Registrations of the window, each candidate seeded from its own hypothesis.
     index, in_window = route_belief.window_top_mass(pred, bc.window, bc.window_locality)
+    if bc.window_includes_target and bc.window > 1:
+        target = mode - 1
+        index, in_window = route_belief.window_with(index, in_window, target, target >= 0)
     index = jnp.where(in_window, index, -1)
     offsets = jnp.take_along_axis(pred.offset, jnp.maximum(index, 0)[..., None], axis=1)
     prior = pose2d.invert(offsets)

@@ -434,3 +434,23 @@ def window_top_mass(
     away = jnp.abs(ks - mode) + 0.5 * (ks > mode)
     score, idx = jax.lax.top_k(state.log_prob - lam * away, w)
     return idx.astype(jnp.int32), jnp.isfinite(score)
+
+
+def window_with(
+    index: jax.Array, valid: jax.Array, anchor: jax.Array, anchor_valid: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    """The window index [B, W] (+ valid [B, W]) with anchor [B] in it: where a valid
+    (anchor_valid [B]) anchor is missing, it replaces the last entry (the lowest-ranked of
+    `window_top_mass`); rows that hold it already, or whose anchor is not valid, are unchanged."""
+    index = jnp.asarray(index, jnp.int32)
+    anchor = jnp.asarray(anchor, jnp.int32)
+    if index.ndim != 2 or anchor.shape != index.shape[:1] or valid.shape != index.shape:
+        raise ValueError(
+            f"window_with needs index and valid [B, W] and anchor [B], got {index.shape}, "
+            f"{valid.shape}, {anchor.shape}"
+        )
+    present = jnp.any(valid & (index == anchor[:, None]), axis=1)
+    put = (jnp.asarray(anchor_valid, bool) & ~present)[:, None] & (
+        jnp.arange(index.shape[1]) == index.shape[1] - 1
+    )[None, :]
+    return jnp.where(put, anchor[:, None], index), valid | put

@@ -124,6 +124,19 @@ def test_window_top_mass_breaks_ties_near_the_mode():
     assert np.asarray(w[0]).tolist() == [6, 1, 5, 7, 4] and bool(v.all())
 
 
+def test_window_with_puts_a_missing_anchor_in_the_last_slot():
+    index = jnp.asarray([[6, 1, 7, 8, 9], [6, 5, 7, 8, 9], [6, 1, 7, 8, 9], [3, 2, 4, -1, -1]])
+    valid = jnp.asarray([[True] * 5, [True] * 5, [True] * 5, [True, True, True, False, False]])
+    anchor = jnp.asarray([5, 5, -1, 1])
+    w, v = rb.window_with(index, valid, anchor, anchor >= 0)
+    assert np.asarray(w).tolist() == [[6, 1, 7, 8, 5], [6, 5, 7, 8, 9], [6, 1, 7, 8, 9],
+                                      [3, 2, 4, -1, 1]]  # fmt: skip
+    assert np.asarray(v).tolist()[3] == [True, True, True, False, True]
+    assert bool(np.asarray(v)[:3].all())
+    with pytest.raises(ValueError, match="window_with"):
+        rb.window_with(index, valid, anchor[:2], anchor[:2] >= 0)
+
+
 def test_init_offsets_share_the_dead_reckoned_pose():
     mem = straight(1, 6, [3])
     s = rb.init_belief(mem, jnp.asarray([[2.0, 0.1, math.pi]]))
