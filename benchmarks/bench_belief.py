@@ -19,7 +19,9 @@ From the run's tables, per configuration (Return decisions only):
 Then the per-decision cost on this machine: the paper-style tracker's and the belief
 tracker's jitted decision on the same synthetic batch (paper defaults: K = 64 anchors of 512
 points, 16 ICP iterations), median wall time of `--reps` calls after a warm-up, and the
-registrations (candidate x seed) each costs. Results: benchmarks/results/belief_<backend>.json.
+registrations (candidate x seed) each costs; and, once per Return, the belief's measurement of
+the memory's edges (rtnav.edge_refinement) on that batch.
+Results: benchmarks/results/belief_<backend>.json.
 """
 
 from __future__ import annotations
@@ -200,7 +202,7 @@ def decision_cost(batch: int, reps: int, seed: int = 0) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from rtnav import belief_tracker, route_tracker
+    from rtnav import belief_tracker, edge_refinement, route_tracker
     from rtnav.tracker_config import DEFAULT_TRACKER
 
     mem, odom, scan, mask, count = _synthetic(batch, seed)
@@ -216,33 +218,44 @@ def decision_cost(batch: int, reps: int, seed: int = 0) -> dict:
             ).astype(jnp.float32)
         )
     )
+    # Mid-route: the belief rows' edges were measured at their first decision (timed below).
+    state = state.replace(anchors_refined=rows)
     trackers = (("paper_tracker", route_tracker.track), ("belief_tracker", belief_tracker.track))
     out = {"batch": batch}
     for phase, st in (("tracking", state), ("recovery", state.replace(fail_streak=rows * 99))):
         got = {}
         for name, fn in trackers:
             step = jax.jit(lambda s, m, o, p, k, fn=fn: fn(s, m, o, p, k, DEFAULT_TRACKER))
-            t0 = time.perf_counter()
-            _, est = step(st, mem, odom, scan, mask)
-            jax.block_until_ready(est.bearing)
-            first = time.perf_counter() - t0
-            times = []
-            for _ in range(reps):
-                t0 = time.perf_counter()
-                _, est = step(st, mem, odom, scan, mask)
-                jax.block_until_ready(est.bearing)
-                times.append(time.perf_counter() - t0)
-            got[name] = {
-                "first_call_s": first,
-                "median_s": float(np.median(times)),
-                "times_s": times,
-                "registrations_per_row": float(np.mean(np.asarray(est.registrations))),
-            }
+            args = (st, mem, odom, scan, mask)
+            got[name] = _timed(step, args, reps)
+            est = step(*args)[1]
+            got[name]["registrations_per_row"] = float(np.mean(np.asarray(est.registrations)))
         got["ratio_belief_to_paper"] = (
             got["belief_tracker"]["median_s"] / got["paper_tracker"]["median_s"]
         )
         out[phase] = got
+    out["edge_refinement"] = _timed(
+        jax.jit(lambda m: edge_refinement.refine(m, DEFAULT_TRACKER).pose), (mem,), reps
+    )
+    out["edge_refinement"]["registrations_per_row"] = edge_refinement.registrations(
+        mem.capacity, DEFAULT_TRACKER
+    )
     return out
+
+
+def _timed(fn, args: tuple, reps: int) -> dict:
+    """First-call and median seconds of fn(*args) (blocked on its output)."""
+    import jax
+
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    first = time.perf_counter() - t0
+    times = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t0)
+    return {"first_call_s": first, "median_s": float(np.median(times)), "times_s": times}
 
 
 def main() -> None:

@@ -43,6 +43,20 @@ class BeliefConfig:
     """Scan-odometry fit confidence (overlap x residual term, as the candidates') needed to
     replace the odometry increment."""
 
+    refine_edges: bool = True
+    """Measure the memory's edges from the anchors' own scans before the first decision and
+    read the anchors through them (rtnav.edge_refinement): dead reckoning records an anchor
+    per metre of odometry even where the Outbound robot stood against a wall, so runs of
+    recorded edges are ~1 m long where the true ones are ~0. False: the recorded memory."""
+    edge_min_confidence: float = 0.9
+    """Fit confidence a measured edge needs to replace the recorded one (consecutive anchors
+    overlap almost entirely: a correct fit reaches ~1; the few wrong ones seen stayed <= 0.88)."""
+    edge_max_translation: float = 1.3
+    """m: a measured edge may move the recorded one by at most this (a stuck run's correction
+    is a whole anchor spacing, 1 m) ..."""
+    edge_max_rotation_deg: float = 30.0
+    """... and turn it by at most this."""
+
     # Candidate window and registration.
     window: int = 5
     """W, candidate anchors registered per decision (`window_top_mass`)."""
@@ -130,7 +144,8 @@ class BeliefConfig:
     def __post_init__(self) -> None:
         positive = (
             "progress_std_min", "temperature", "min_reliability", "score_epsilon",
-            "consistency_translation", "consistency_rotation_deg",
+            "consistency_translation", "consistency_rotation_deg", "edge_max_translation",
+            "edge_max_rotation_deg",
         )  # fmt: skip
         for name in positive + ("inlier_scale",):
             if not getattr(self, name) > 0:
@@ -151,7 +166,7 @@ class BeliefConfig:
             raise ValueError("BeliefConfig.null_score and agreement_radius must be >= 0")
         for name in (
             "mode_threshold", "gate_agreement", "gate_entropy", "good_confidence",
-            "odometry_min_confidence",
+            "odometry_min_confidence", "edge_min_confidence",
         ):  # fmt: skip
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"BeliefConfig.{name} must be in [0, 1]")

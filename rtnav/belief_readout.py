@@ -64,15 +64,20 @@ def to_estimate_fields(
     state: BeliefState,
     memory: RouteMemory,
     registration: tuple[jax.Array, jax.Array, jax.Array] | None = None,
+    config: BeliefConfig = DEFAULT_BELIEF,
 ) -> dict[str, jax.Array]:
     """route_estimate fields from the mode hypothesis: `current` (the mode), `pose` (robot in
     the odometry frame) and route_estimate.geometry's fields towards the target anchor
     max(mode - 1, 0) (bearing, distance, dx, dy, remaining, home...).
 
     registration: optional (window [B, W] anchors, anchor_in_scan [B, W, 3], accepted [B, W])
-    of this decision, as `correct_offsets` takes them. Where the target is among the accepted,
-    `pose` is the target's anchor pose o that registration's robot (the robot placed against
-    the target's own scan); elsewhere the mode's anchor pose o the mode's offset."""
+    of this decision, as `correct_offsets` takes them. Where the target is among the accepted
+    and places the robot within the consistency bounds (config.consistency_translation,
+    consistency_rotation_deg) of where the mode does, `pose` is the target's anchor pose o that
+    registration's robot (the robot placed against the target's own scan); elsewhere the
+    mode's anchor pose o the mode's offset. The bounds keep a target hypothesis that has slid
+    along a corridor (its own fits consistent with its own wrong offset) from taking over the
+    read-out of a mode that is right."""
     route_belief.check_state(state, memory)
     mode = jnp.argmax(state.log_prob, axis=-1).astype(jnp.int32)
     target = jnp.maximum(mode - 1, 0)
@@ -87,5 +92,9 @@ def to_estimate_fields(
         first = jnp.argmax(hit, axis=1)
         own = pose2d.invert(jnp.take_along_axis(pose, first[:, None, None], axis=1)[:, 0])
         own_robot = pose2d.compose(route_memory.take(memory.pose, target), own)
-        robot = jnp.where(jnp.any(hit, axis=1)[:, None], own_robot, robot)
+        d = pose2d.compose(pose2d.invert(robot), own_robot)
+        agree = (jnp.hypot(d[:, 0], d[:, 1]) <= config.consistency_translation) & (
+            jnp.abs(pose2d.wrap_angle(d[:, 2])) <= jnp.deg2rad(config.consistency_rotation_deg)
+        )
+        robot = jnp.where((jnp.any(hit, axis=1) & agree)[:, None], own_robot, robot)
     return dict(current=mode, pose=robot, **route_estimate.geometry(memory, robot, target))

@@ -37,6 +37,7 @@ import jax.numpy as jnp
 from rtnav import (
     belief_features,
     belief_readout,
+    edge_refinement,
     feature_windows,
     reliability,
     route_belief,
@@ -120,27 +121,42 @@ def scan_odometry(
         axis=1,
     )[:, None]  # [B, 1, 3, 3]: the previous body frame in the current one
     reg = icp.register(scan, scan_mask, last_scan[:, None], last_mask[:, None], seeds, config.icp)
-    prior = pose2d.invert(delta)[:, None]
-    k = cand.choose_basin(reg, prior, config)
-
-    def basin(x):
-        return jnp.take_along_axis(x, k[..., None], axis=-1)[..., 0][:, 0]
-
-    pose = jnp.take_along_axis(reg.basin_pose, k[..., None, None], axis=-2)[:, 0, 0]
-    median = basin(reg.basin_median_residual)
-    conf = jnp.minimum(
-        1.0,
-        basin(reg.basin_overlap)
-        * jnp.maximum(0.0, 1.0 - median / config.icp.max_correspondence)
-        * config.icp.confidence_gain,
+    fit = jax.tree.map(
+        lambda x: x[:, 0], cand.basin_fit(reg, pose2d.invert(delta)[:, None], config)
     )
     ok = (
         jnp.any(last_mask, axis=1)
-        & basin(reg.basin_valid)
-        & (basin(reg.basin_inliers) >= config.min_inliers)
-        & (conf >= config.belief.odometry_min_confidence)
+        & fit.has_basin
+        & (fit.inliers >= config.min_inliers)
+        & (fit.confidence >= config.belief.odometry_min_confidence)
     )
+    pose = fit.pose
     return jnp.where(ok[:, None], pose2d.invert(pose), delta), ok
+
+
+def refine_anchors(
+    state: TrackerState, memory: RouteMemory, config: TrackerConfig
+) -> tuple[TrackerState, jax.Array]:
+    """Rows at their first decision get the memory's edges measured from its scans
+    (rtnav.edge_refinement) and their belief restarted on that view, as `init_belief` would
+    have placed it with the measured anchors; skipped (lax.cond) when no row is at its first
+    decision (rows the paper's tracker decides for count decisions too, so they take part in
+    one call at most). Returns (state, the rows refined [B] bool)."""
+    need = state.active & (state.decisions == 0) & ~state.anchors_refined
+
+    def run(s):
+        got = edge_refinement.refine(memory, config)
+        pose = jnp.where(need[:, None, None], got.pose, s.anchor_pose)
+        cumdist = jnp.where(need[:, None], got.cumdist, s.anchor_cumdist)
+        fresh = route_belief.init_belief(edge_refinement.view(memory, pose, cumdist), s.last_odom)
+        return s.replace(
+            anchor_pose=pose,
+            anchor_cumdist=cumdist,
+            anchors_refined=s.anchors_refined | need,
+            belief=_merge_belief(need, fresh, s.belief),
+        )
+
+    return jax.lax.cond(jnp.any(need), run, lambda s: s, state), need
 
 
 def track(
@@ -173,6 +189,10 @@ def track(
     if bc.window > memory.capacity:
         raise ValueError(f"belief window {bc.window} exceeds the memory capacity {memory.capacity}")
     active = state.active
+    refined = jnp.zeros((b,), bool)
+    if bc.refine_edges:
+        state, refined = refine_anchors(state, memory, config)
+        memory = edge_refinement.view(memory, state.anchor_pose, state.anchor_cumdist)
 
     # 1. Motion.
     delta = pose2d.compose(pose2d.invert(state.last_odom), odom.pose)
@@ -251,7 +271,7 @@ def track(
             confident = c.accepted & ~c.multimodal & (c.confidence >= bc.good_confidence)
             readable = usable | (c.valid & confident)
         own = (c.index, c.pose, readable)
-    fields = belief_readout.to_estimate_fields(post, memory, own)
+    fields = belief_readout.to_estimate_fields(post, memory, own, bc)
     current = fields.pop("current")
     pose = fields.pop("pose")
     new = state.replace(
@@ -279,8 +299,11 @@ def track(
     s_t = len(bc.yaw_offsets_deg)
     s_r = config.recovery_yaw_seeds + 1
     s_o = 3 if bc.scan_odometry else 0
-    cost = (bc.window * s_t + s_o) * active.astype(jnp.int32) + bc.window * s_r * in_rec.astype(
-        jnp.int32
+    i32 = jnp.int32
+    cost = (
+        (bc.window * s_t + s_o) * active.astype(i32)
+        + bc.window * s_r * in_rec.astype(i32)
+        + edge_refinement.registrations(memory.capacity, config) * refined.astype(i32)
     )
     f32 = jnp.float32
     summary_cols = jnp.stack(

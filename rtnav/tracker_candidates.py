@@ -75,6 +75,45 @@ def choose_basin(reg: icp.Registration, prior: jax.Array, config: TrackerConfig)
     return jnp.where(reg.multimodal, near, 0).astype(jnp.int32)
 
 
+@struct.dataclass
+class BasinFit:
+    """The basin used per candidate (`choose_basin`) and its statistics, all [B, C, ...]."""
+
+    basin: jax.Array  # int32 basin index
+    pose: jax.Array  # [.., 3] anchor (source) frame in the scan (target) frame
+    inliers: jax.Array
+    overlap: jax.Array
+    median: jax.Array  # m, median residual
+    confidence: jax.Array  # min(1, overlap x max(0, 1 - median / radius) x gain)
+    has_basin: jax.Array  # bool
+
+
+def basin_fit(reg: icp.Registration, prior: jax.Array, config: TrackerConfig) -> BasinFit:
+    """The chosen basin of every candidate of reg (prior [B, C, 3] breaks near-ties)."""
+    k = choose_basin(reg, prior, config)
+
+    def basin(x):
+        return jnp.take_along_axis(x, k[..., None], axis=-1)[..., 0]
+
+    overlap = basin(reg.basin_overlap)
+    median = basin(reg.basin_median_residual)
+    confidence = jnp.minimum(
+        1.0,
+        overlap
+        * jnp.maximum(0.0, 1.0 - median / config.icp.max_correspondence)
+        * config.icp.confidence_gain,
+    )
+    return BasinFit(
+        basin=k,
+        pose=jnp.take_along_axis(reg.basin_pose, k[..., None, None], axis=-2)[..., 0, :],
+        inliers=basin(reg.basin_inliers),
+        overlap=overlap,
+        median=median,
+        confidence=confidence,
+        has_basin=basin(reg.basin_valid),
+    )
+
+
 def register(
     scan: jax.Array,
     scan_mask: jax.Array,
@@ -102,20 +141,9 @@ def register(
     msk = msk & valid[..., None]
     prior = priors(memory, index, robot) if prior is None else jnp.asarray(prior, jnp.float32)
     reg = icp.register(scan, scan_mask, pts, msk, seeds, config.icp)
-    k = choose_basin(reg, prior, config)
-
-    def basin(x):
-        return jnp.take_along_axis(x, k[..., None], axis=-1)[..., 0]
-
-    pose = jnp.take_along_axis(reg.basin_pose, k[..., None, None], axis=-2)[..., 0, :]
-    inliers = basin(reg.basin_inliers)
-    overlap = basin(reg.basin_overlap)
-    median = basin(reg.basin_median_residual)
-    radius = config.icp.max_correspondence
-    confidence = jnp.minimum(
-        1.0, overlap * jnp.maximum(0.0, 1.0 - median / radius) * config.icp.confidence_gain
-    )
-    has_basin = jnp.take_along_axis(reg.basin_valid, k[..., None], axis=-1)[..., 0]
+    fit = basin_fit(reg, prior, config)
+    k, pose, inliers, overlap = fit.basin, fit.pose, fit.inliers, fit.overlap
+    median, confidence, has_basin = fit.median, fit.confidence, fit.has_basin
     accepted = (
         valid
         & has_basin

@@ -8,8 +8,9 @@ pose); registrations update `correction`, odometry moves the belief between deci
 The belief tracker (rtnav.belief_tracker) keeps its route belief in `belief` and reads
 `current` (its mode), `confidence`, `fail_streak`, `recovery_age`, `decisions`, `windows` and
 `guard` like the paper's tracker; the paper's tracker never reads `belief`, `last_odom`,
-`last_distance`, `since_fix` or `last_scan`. `true_current` is a label for the logs (the
-oracle's progress state from simulator pose), never read by either tracker.
+`last_distance`, `since_fix`, `last_scan` or the `anchor_*` view of the memory. `true_current`
+is a label for the logs (the oracle's progress state from simulator pose), never read by
+either tracker.
 """
 
 from __future__ import annotations
@@ -54,6 +55,9 @@ class TrackerState:
     since_fix: jax.Array  # int32 decisions since the belief's mode was registered (belief)
     last_scan: jax.Array  # [B, P, 2] m, body frame: the scan of the row's last decision (belief)
     last_scan_mask: jax.Array  # [B, P] bool (all False before the first decision)
+    anchor_pose: jax.Array  # [B, K, 3] anchor poses the belief reads (rtnav.edge_refinement)
+    anchor_cumdist: jax.Array  # [B, K] m, their cumulative distances
+    anchors_refined: jax.Array  # bool: anchor_pose/cumdist hold the measured edges (belief)
     true_current: jax.Array  # int32 label: the oracle's anchor reached, from simulator pose
 
 
@@ -100,6 +104,9 @@ def init_tracker(
         since_fix=z,
         last_scan=jnp.zeros((b, memory.points.shape[2], 2), jnp.float32),
         last_scan_mask=jnp.zeros((b, memory.points.shape[2]), bool),
+        anchor_pose=memory.pose,
+        anchor_cumdist=memory.cumdist,
+        anchors_refined=jnp.zeros((b,), bool),
         true_current=jnp.maximum(memory.count - 1, 0).astype(jnp.int32),
     )
 

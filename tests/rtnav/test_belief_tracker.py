@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rtnav import belief_tracker, configurations, decision, route_oracle
+from rtnav import belief_tracker, configurations, decision, edge_refinement, route_oracle
 from rtnav import odometry as odo
 from rtnav import route_memory as rm
 from rtnav.belief_config import BELIEF_COLUMNS
@@ -103,8 +103,12 @@ def test_perfect_odometry_tracks_the_true_anchor_and_authorises(perfect):
     far = perfect.true_distance > 0.3
     assert wrap_deg(e["bearing"] - perfect.true_bearing)[far].max() < 2.0
     assert np.abs(e["distance"] - perfect.true_distance).max() < 0.06
-    # Every decision: W candidates x S_t seeds + scan odometry, evidence accepted, gate open.
-    assert (e["registrations"] == TRACKING).all()
+    # Every decision: W candidates x S_t seeds + scan odometry, evidence accepted, gate open;
+    # the first also measures the memory's edges.
+    assert (e["registrations"][1:] == TRACKING).all()
+    assert (
+        e["registrations"][0] == TRACKING + edge_refinement.registrations(MEMORY.capacity, CFG)
+    ).all()
     assert (e["outcome"] == TrackOutcome.BELIEF_UPDATED).all()
     assert e["belief"][..., GATE].mean() > 0.95
     assert np.isfinite(e["features"]).all()
@@ -131,7 +135,7 @@ def test_scan_odometry_ignores_an_odometry_kidnap(fns):
     far = run.true_distance > 0.3
     assert wrap_deg(run.est["bearing"] - run.true_bearing)[far].max() < 3.0
     assert (run.est["anchor_index"] == run.oracle["anchor_index"]).mean() > 0.97
-    assert (run.est["registrations"] == TRACKING).all()
+    assert (run.est["registrations"][1:] == TRACKING).all()
 
 
 @pytest.mark.slow
