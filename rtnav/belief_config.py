@@ -131,8 +131,10 @@ class BeliefConfig:
     hypothesis when this decision registered it: the robot is then placed against the
     target's own scan, where through the mode's offset it is placed against the mode's scan
     and the recorded (dead-reckoned) edge mode -> target, whose execution error at a turn
-    between the two anchors puts 10-20 degree errors on the bearing at 0.5-1 m. False: always
-    the mode's offset."""
+    between the two anchors puts 10-20 degree errors on the bearing at 0.5-1 m. Only where it
+    places the robot within the consistency bounds of the mode's placement: a target
+    hypothesis that slid along a corridor during a recovery stays consistent with its own
+    fits, 1-2 m or 180 degrees from the truth. False: always the mode's offset."""
     target_skips_consistency: bool = True
     """For that read-out only, the target's registration counts without the consistency check
     when it is confident (>= good_confidence) and unimodal: the target hypothesis' prediction

@@ -283,6 +283,13 @@ def test_target_geometry_from_its_own_registration():
     mode_only = fields(s, mem, (window, anchor_in_scan, jnp.asarray([[True, False]])))
     for k in ("bearing", "distance", "pose", "home_distance"):
         np.testing.assert_allclose(np.asarray(mode_only[k]), np.asarray(via_mode[k]), atol=1e-6)
+    # Accepted but 1 m from where the mode places the robot (a hypothesis slid along a
+    # corridor): the mode's geometry, as it is for a registration turned by 30 degrees.
+    for slid in ([1.7, 0.0, -math.pi], [0.7, 0.0, -math.pi + math.radians(30)]):
+        far = anchor_in_scan.at[0, 1].set(jnp.asarray(slid))
+        got = fields(s, mem, (window, far, both))
+        for k in ("bearing", "distance", "pose"):
+            np.testing.assert_allclose(np.asarray(got[k]), np.asarray(via_mode[k]), atol=1e-6)
 
 
 def test_deterministic():
