@@ -1,11 +1,10 @@
 """Memory edges measured from the anchors' scans (rtnav.edge_refinement): the chaining and
 distance rules against NumPy, and the measurement on Outbound memories recorded in procedural
 offices (the route-tracker scenario kit's ray caster) where the robot was held still while its
-odometry went on counting, against the anchors' simulator poses."""
+odometry went on counting, against the anchors' simulator poses. The belief tracker's use of
+them compiles the tracker and is slow-marked."""
 
 from __future__ import annotations
-
-from dataclasses import replace
 
 import jax
 import jax.numpy as jnp
@@ -28,8 +27,6 @@ from tests.rtnav.test_route_tracker import (
     relative_np,
     wrap_deg,
 )
-
-NOTHING = replace(CFG, belief=replace(CFG.belief, refine_edges=False))
 
 
 def _random_poses(rng, b, k):
@@ -188,25 +185,24 @@ def test_view_edges_follow_the_poses(stuck, refine):
     np.testing.assert_allclose(np.asarray(same.edge)[v], np.asarray(stuck.edge)[v], atol=1e-4)
 
 
+@pytest.mark.slow
 def test_the_belief_tracker_measures_the_edges_once_at_its_first_decision(stuck, refine):
     odom = odo.init_odometry(B).replace(pose=stuck.pose[np.arange(B), stuck.count - 1])
     state = route_tracker.init_tracker(stuck, odom, jnp.ones(B, bool), CFG)
     scan = stuck.points[np.arange(B), stuck.count - 1]
     mask = stuck.mask[np.arange(B), stuck.count - 1]
-    track = jax.jit(
-        lambda s, c: belief_tracker.track(s, stuck, odom, scan, mask, c), static_argnums=1
-    )
-    s1, e1 = track(state, CFG)
+    track = jax.jit(lambda s: belief_tracker.track(s, stuck, odom, scan, mask, CFG))
+    s1, e1 = track(state)
     want = refine(stuck)
     assert np.asarray(s1.anchors_refined).all()
     np.testing.assert_allclose(np.asarray(s1.anchor_pose), np.asarray(want.pose), atol=1e-5)
-    s2, _ = track(s1, CFG)
+    np.testing.assert_allclose(np.asarray(s1.anchor_cumdist), np.asarray(want.cumdist), atol=1e-5)
+    s2, e2 = track(s1)
     np.testing.assert_array_equal(np.asarray(s2.anchor_pose), np.asarray(s1.anchor_pose))
-    off, e_off = track(state, NOTHING)
-    assert not np.asarray(off.anchors_refined).any()
-    np.testing.assert_array_equal(np.asarray(off.anchor_pose), np.asarray(stuck.pose))
-    # The first decision's cost counts the edges' registrations (K - 1 edges x 2 S_t seeds).
+    # The first decision's cost counts the edges' registrations (K - 1 edges x 2 S_t seeds) on
+    # top of tracking's W x S_t + the scan odometry's 3 (no recovery on a first decision).
     s_t = len(CFG.belief.yaw_offsets_deg)
-    extra = np.asarray(e1.registrations) - np.asarray(e_off.registrations)
-    assert (extra == (MEMORY.capacity - 1) * 2 * s_t).all()
-    assert edge_refinement.registrations(MEMORY.capacity, CFG) == (MEMORY.capacity - 1) * 2 * s_t
+    edges = (MEMORY.capacity - 1) * 2 * s_t
+    assert edge_refinement.registrations(MEMORY.capacity, CFG) == edges
+    assert (np.asarray(e1.registrations) == CFG.belief.window * s_t + 3 + edges).all()
+    assert (np.asarray(e2.registrations) < edges).all()
