@@ -135,6 +135,13 @@ class BeliefConfig:
     places the robot within the consistency bounds of the mode's placement: a target
     hypothesis that slid along a corridor during a recovery stays consistent with its own
     fits, 1-2 m or 180 degrees from the truth. False: always the mode's offset."""
+    target_by_projection: bool = True
+    """The target is chosen by the Oracle rows' progress rule applied to the mode's robot
+    (route_oracle.progress_target: the end of the nearest segment ahead of the mode, the next
+    one once it is within reach or passed), never behind mode - 1. The belief's cells are
+    along-route progress past each anchor; a robot that cut a corner or was pushed off the
+    route sideways stays in the cell whose anchor it passed beside, so the plain mode - 1 would
+    send it back to an anchor the Oracle counts as passed. False: mode - 1."""
     target_skips_consistency: bool = True
     """For that read-out only, the target's registration counts without the consistency check
     when it is confident (>= good_confidence) and unimodal: the target hypothesis' prediction

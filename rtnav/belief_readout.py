@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from rtnav import route_belief, route_estimate, route_memory
+from rtnav import route_belief, route_estimate, route_memory, route_oracle
 from rtnav.belief_config import DEFAULT_BELIEF, BeliefConfig
 from rtnav.kernels import pose2d
 from rtnav.route_belief import BeliefState
@@ -66,9 +66,13 @@ def to_estimate_fields(
     registration: tuple[jax.Array, jax.Array, jax.Array] | None = None,
     config: BeliefConfig = DEFAULT_BELIEF,
 ) -> dict[str, jax.Array]:
-    """route_estimate fields from the mode hypothesis: `current` (the mode), `pose` (robot in
-    the odometry frame) and route_estimate.geometry's fields towards the target anchor
-    max(mode - 1, 0) (bearing, distance, dx, dy, remaining, home...).
+    """route_estimate fields from the mode hypothesis: `pose` (robot in the odometry frame),
+    route_estimate.geometry's fields towards the target anchor (bearing, distance, dx, dy,
+    remaining, home...) and `current`, the anchor reached (target + 1, at most the mode).
+    The target is max(mode - 1, 0), or with config.target_by_projection the oracle's progress
+    rule (route_oracle.progress_target) applied to the mode's robot from the mode on: a robot
+    that cut a corner or left the route sideways heads for the end of the nearest segment
+    ahead, as the Oracle rows' target does, not back to the anchor of its cell.
 
     registration: optional (window [B, W] anchors, anchor_in_scan [B, W, 3], accepted [B, W])
     of this decision, as `correct_offsets` takes them. Where the target is among the accepted
@@ -80,10 +84,17 @@ def to_estimate_fields(
     read-out of a mode that is right."""
     route_belief.check_state(state, memory)
     mode = jnp.argmax(state.log_prob, axis=-1).astype(jnp.int32)
-    target = jnp.maximum(mode - 1, 0)
     robot = pose2d.compose(
         route_memory.take(memory.pose, mode), route_memory.take(state.offset, mode)
     )
+    if config.target_by_projection:
+        target = route_oracle.progress_target(
+            memory.pose[..., :2], robot[:, :2], mode, route_oracle.DEFAULT_ORACLE
+        )
+        target = jnp.where(memory.count > 1, jnp.minimum(target, jnp.maximum(mode - 1, 0)), 0)
+    else:
+        target = jnp.maximum(mode - 1, 0)
+    current = jnp.minimum(mode, target + 1)
     if registration is not None:
         window, accepted, pose = route_belief.check_window(
             state, registration[0], registration[2], "anchor_in_scan", registration[1], last=3
@@ -97,4 +108,4 @@ def to_estimate_fields(
             jnp.abs(pose2d.wrap_angle(d[:, 2])) <= jnp.deg2rad(config.consistency_rotation_deg)
         )
         robot = jnp.where((jnp.any(hit, axis=1) & agree)[:, None], own_robot, robot)
-    return dict(current=mode, pose=robot, **route_estimate.geometry(memory, robot, target))
+    return dict(current=current, pose=robot, **route_estimate.geometry(memory, robot, target))

@@ -52,20 +52,28 @@ def oracle_target(
     memory: RouteMemory, true_pose: jax.Array, current: jax.Array, config: OracleConfig
 ) -> jax.Array:
     """[B] int32 target anchor by true progress (see the module docstring)."""
+    return progress_target(memory.true_pose[..., :2], true_pose[:, :2], current, config)
+
+
+def progress_target(
+    anchor_xy: jax.Array, position: jax.Array, current: jax.Array, config: OracleConfig
+) -> jax.Array:
+    """[B] int32 target by the oracle's progress rule for a robot at position [B, 2] among
+    anchors at anchor_xy [B, K, 2] (the same frame), from anchor current [B] on: the end of
+    the nearest of the `oracle_window` segments ahead, or the one after it once that end is
+    within `reach` or passed (the module docstring)."""
     w = config.oracle_window
     tgt = current[:, None] - 1 - jnp.arange(w)[None, :]  # candidate targets, in route order
     ok = tgt >= 0
     t_safe = jnp.maximum(tgt, 0)
-    xy = memory.true_pose[..., :2]
-    a = jnp.take_along_axis(xy, (t_safe + 1)[..., None], axis=1)
-    b = jnp.take_along_axis(xy, t_safe[..., None], axis=1)
-    p = true_pose[:, :2]
-    d, t = _segment(p, a, b)
+    a = jnp.take_along_axis(anchor_xy, (t_safe + 1)[..., None], axis=1)
+    b = jnp.take_along_axis(anchor_xy, t_safe[..., None], axis=1)
+    d, t = _segment(position, a, b)
     pick = jnp.argmin(jnp.where(ok, d, jnp.inf), axis=-1)
     target = jnp.take_along_axis(t_safe, pick[:, None], axis=1)[:, 0]
     t_pick = jnp.take_along_axis(t, pick[:, None], axis=1)[:, 0]
-    end = jnp.take_along_axis(xy, target[:, None, None], axis=1)[:, 0]
-    reached = (jnp.linalg.norm(p - end, axis=-1) <= config.reach) | (t_pick >= 1.0)
+    end = jnp.take_along_axis(anchor_xy, target[:, None, None], axis=1)[:, 0]
+    reached = (jnp.linalg.norm(position - end, axis=-1) <= config.reach) | (t_pick >= 1.0)
     target = jnp.where(reached & (target > 0), target - 1, target)
     return jnp.where(jnp.any(ok, axis=-1), target, 0).astype(jnp.int32)
 

@@ -342,3 +342,35 @@ def test_bad_inputs_raise():
                 dict(motion_noise=-0.1), dict(gate_entropy=1.5)):  # fmt: skip
         with pytest.raises(ValueError):
             rb.BeliefConfig(**bad)
+
+
+def test_target_by_the_oracles_progress_rule():
+    # An L: anchors 0..2 along +x, then 3..4 up +y from anchor 2 (Return: 4 -> 0). The mode is
+    # anchor 3 (target 2, the corner); the robot cut the corner and stands 0.3 m beside the
+    # segment 2 -> 1, halfway along it, facing home.
+    mem = straight(1, 6, [5])
+    pose = np.asarray(mem.pose).copy()
+    pose[0, 3] = [2.0, 1.0, math.pi / 2]
+    pose[0, 4] = [2.0, 2.0, math.pi / 2]
+    mem = mem.replace(pose=jnp.asarray(pose))
+    s = rb.init_belief(mem)
+    s = s.replace(log_prob=jnp.log(jnp.asarray([[0.01, 0.01, 0.01, 0.96, 0.01, 0.0]])))
+    robot = np.array([1.5, 0.3, math.pi])  # odometry frame
+    at3 = np.array([robot[1] - 1.0, -(robot[0] - 2.0), math.pi / 2])  # in anchor 3's frame
+    s = s.replace(offset=s.offset.at[0, 3].set(jnp.asarray(at3)))
+    got = fields(s, mem)
+    np.testing.assert_allclose(np.asarray(got["pose"][0, :2]), robot[:2], atol=1e-5)
+    # The Oracle's rule: the nearest segment ahead is 2 -> 1; its end, anchor 1, is the target.
+    assert int(got["anchor_index"][0]) == 1 and int(got["current"][0]) == 2
+    np.testing.assert_allclose(float(got["distance"][0]), math.hypot(0.5, 0.3), atol=1e-5)
+    plain = jax.jit(
+        partial(br.to_estimate_fields, config=rb.BeliefConfig(target_by_projection=False))
+    )
+    old = plain(s, mem)
+    assert int(old["anchor_index"][0]) == 2 and int(old["current"][0]) == 3
+    # Never behind the mode's own target: a robot still before the corner keeps target 2.
+    before = np.array([2.0, 1.6, -math.pi / 2])
+    s2 = s.replace(offset=s.offset.at[0, 3].set(jnp.asarray([0.6, 0.0, math.pi])))
+    got2 = fields(s2, mem)
+    np.testing.assert_allclose(np.asarray(got2["pose"][0, :2]), before[:2], atol=1e-5)
+    assert int(got2["anchor_index"][0]) == 2
