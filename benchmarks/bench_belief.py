@@ -243,6 +243,20 @@ def decision_cost(batch: int, reps: int, seed: int = 0) -> dict:
     return out
 
 
+def amortised_ratio(cost: dict, decisions_per_return: float) -> dict:
+    """The belief tracker's tracking cost with its once-per-Return edge measurement spread over
+    the run's mean Return decisions, over the paper tracker's tracking cost."""
+    track = cost["tracking"]
+    per = track["belief_tracker"]["median_s"] + (
+        cost["edge_refinement"]["median_s"] / decisions_per_return
+    )
+    return {
+        "decisions_per_return": decisions_per_return,
+        "belief_s_per_decision": per,
+        "ratio_belief_to_paper": per / track["paper_tracker"]["median_s"],
+    }
+
+
 def _timed(fn, args: tuple, reps: int) -> dict:
     """First-call and median seconds of fn(*args) (blocked on its output)."""
     import jax
@@ -280,6 +294,11 @@ def main() -> None:
         result["configurations"] = run_figures(root)
     if args.cost_batch > 0:
         result["decision_cost"] = decision_cost(args.cost_batch, args.reps)
+        belief = result.get("configurations", {}).get("online_belief")
+        if belief and belief.get("outbound"):
+            result["decision_cost"]["amortised"] = amortised_ratio(
+                result["decision_cost"], belief["return_decisions"] / belief["outbound"]
+            )
     result["environment"] = env
     backend = "cpu" if env["backend"] == "cpu" else "gpu"
     out = args.out or Path(__file__).parent / "results" / f"belief_{backend}.json"

@@ -4,12 +4,14 @@ paper's tracker reads the memory as recorded).
 The memory places its anchors by the Outbound's dead reckoning, which integrates commanded
 motion: where the robot pushed against a wall or an obstacle it kept recording an anchor per
 metre of odometry while standing still, so a run of recorded edges is 1 m long where the true
-one is ~0 (on the office benchmark, about a tenth of all edges are off by more than 0.25 m, most
-by ~1 m), and slips at turns put 0.3-0.5 m on others. Consecutive anchors overlap almost
-entirely, so each edge is measured instead: anchor k - 1's points registered onto anchor k's
-scan, seeded at the recorded edge with the belief's yaw fan. A fit that is confident, unimodal
-and within bounds of the recorded edge replaces it (bounds of about one anchor spacing: a
-stuck run's correction is the whole recorded edge).
+one is ~0, and slips at turns put 0.3-0.5 m on others (on the office benchmark's seed-0
+memories, 3 % of edges and 11 % of three-anchor spans are off by more than 0.25 m, the worst by
+1.4 m; measured, none are). Consecutive anchors overlap almost entirely, so each edge is
+measured instead: anchor k - 1's points registered onto anchor k's scan, seeded at the recorded
+edge and at its rotation alone (anchors recorded standing still), each with the belief's yaw
+fan. A fit that is confident, unimodal, between two well-localizable anchors (a corridor leaves
+the edge free along its axis) and within bounds of the recorded edge replaces it (bounds of
+about one anchor spacing: a stuck run's correction is the whole recorded edge).
 
 The anchors are then re-chained from the last recorded one (where the Return starts and the
 robot's odometry is, so that anchor stays put) towards home, and the cumulative distances
