@@ -130,8 +130,7 @@ def scan_odometry(
         & (fit.inliers >= config.min_inliers)
         & (fit.confidence >= config.belief.odometry_min_confidence)
     )
-    pose = fit.pose
-    return jnp.where(ok[:, None], pose2d.invert(pose), delta), ok
+    return jnp.where(ok[:, None], pose2d.invert(fit.pose), delta), ok
 
 
 def refine_anchors(

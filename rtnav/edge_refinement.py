@@ -59,12 +59,14 @@ def registrations(capacity: int, config: TrackerConfig) -> int:
     return max(capacity - 1, 0) * 2 * len(config.belief.yaw_offsets_deg)
 
 
-def measure_edges(memory: RouteMemory, config: TrackerConfig) -> tuple[jax.Array, jax.Array]:
-    """Every edge k -> k - 1 registered (anchor k - 1 onto anchor k's scan, one row per edge).
+def measure_edges(
+    memory: RouteMemory, recorded: jax.Array, config: TrackerConfig
+) -> tuple[jax.Array, jax.Array]:
+    """Every edge k -> k - 1 registered (anchor k - 1 onto anchor k's scan, one row per edge),
+    seeded from recorded [B, K, 3] (`recorded_edges` of memory.pose).
     Returns (edge [B, K, 3] as `recorded_edges`, the measured one where it passed; ok [B, K])."""
     bc = config.belief
     b, k = memory.count.shape[0], memory.capacity
-    recorded = recorded_edges(memory.pose)
     if k < 2:
         return recorded, jnp.zeros((b, k), bool)
     p = memory.points.shape[2]
@@ -112,7 +114,7 @@ def rechain(pose: jax.Array, count: jax.Array, edge: jax.Array) -> jax.Array:
     def step(nxt, j):
         # nxt: anchor j + 1's chained pose; edge[:, j + 1] places anchor j in its frame.
         e = jnp.take(edge, jnp.minimum(j + 1, edge.shape[1] - 1), axis=1)
-        here = jnp.where((j >= last), pose[:, j], pose2d.compose(nxt, e))
+        here = jnp.where(j >= last, pose[:, j], pose2d.compose(nxt, e))
         return here, here
 
     k = pose.shape[1]
@@ -135,9 +137,10 @@ def rescale_cumdist(
 
 def refine(memory: RouteMemory, config: TrackerConfig) -> RefinedAnchors:
     """The anchors with every edge that could be measured from the scans (module docstring)."""
-    edge, ok = measure_edges(memory, config)
+    recorded = recorded_edges(memory.pose)
+    edge, ok = measure_edges(memory, recorded, config)
     pose = rechain(memory.pose, memory.count, edge)
-    cumdist = rescale_cumdist(memory.cumdist, recorded_edges(memory.pose), edge, ok)
+    cumdist = rescale_cumdist(memory.cumdist, recorded, edge, ok)
     valid = memory.valid
     return RefinedAnchors(
         pose=jnp.where(valid[..., None], pose, memory.pose),
