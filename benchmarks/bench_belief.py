@@ -3,7 +3,9 @@
     rtnav eval --configs full_oracle,online,online_belief --episodes 16 --out runs/belief
     python -m benchmarks.bench_belief --run runs/belief --cost-batch 16
 
-From the run's tables, per configuration (Return decisions only):
+(`--run` repeated pools several runs, e.g. one per seed: the figures below over all their
+Returns, each run's figures under `per_run`.) From the run's tables, per configuration
+(Return decisions only):
 - authorised: share of Return decisions whose hint was shown (relocalisation gate and guard
   passed; the hint and the arbiter share that authorisation);
 - overrides and their correctness (with a Clopper-Pearson 95 % interval): is the
@@ -15,7 +17,8 @@ From the run's tables, per configuration (Return decisions only):
 - anchor-index error: estimated target minus the target by true progress (median of |err|,
   share of 0); bearing error: |estimated - true bearing| to the target where the index is
   right and the target is beyond the arbiter's 0.35 m (median, 90th percentile, degrees);
-- SR_ret|out (Table I) and its gap to full_oracle (paired McNemar p on the common Outbound).
+- SR_ret|out (Table I) and its gap to full_oracle (paired McNemar p on the common Outbound,
+  the discordant counts and a Wald 95 % interval of the paired difference).
 Then the per-decision cost on this machine: the paper-style tracker's and the belief
 tracker's jitted decision on the same synthetic batch (paper defaults: K = 64 anchors of 512
 points, 16 ICP iterations), median wall time of `--reps` calls after a warm-up, and the
@@ -119,12 +122,30 @@ def decision_figures(steps: dict, name: str) -> dict:
     return out
 
 
-def run_figures(root: Path) -> dict:
-    """Table I rows and decision figures of every configuration in the run."""
+def _pooled_tables(roots: list[Path]) -> tuple[dict, dict]:
+    """The runs' episode and decision tables concatenated, episode ids made unique per run
+    (run i's ids + i x 10^7) so pairs stay within a run's common Outbound."""
+    episodes, steps = [], []
+    for i, root in enumerate(roots):
+        e, s = _tables(root)
+        e = {**e, "episode_id": e["episode_id"].astype(np.int64) + i * 10**7}
+        s = {**s, "episode_id": s["episode_id"].astype(np.int64) + i * 10**7}
+        episodes.append(e)
+        steps.append(s)
+    cat = lambda tables: {  # noqa: E731
+        k: np.concatenate([t[k] for t in tables]) for k in set.intersection(*map(set, tables))
+    }
+    return cat(episodes), cat(steps)
+
+
+def run_figures(roots: Path | list[Path]) -> dict:
+    """Table I rows and decision figures of every configuration in the run (or the runs
+    pooled: every run's Returns counted once, pairs within each run's Outbound)."""
     from rtnav import metrics
     from rtnav.report import table_one
 
-    episodes, steps = _tables(root)
+    roots = [roots] if isinstance(roots, Path) else list(roots)
+    episodes, steps = _pooled_tables(roots)
     names = list(dict.fromkeys(episodes["configuration"].tolist()))
     rows = {r["configuration"]: r for r in table_one(episodes, names)}
     out = {}
@@ -158,7 +179,23 @@ def run_figures(root: Path) -> dict:
             )
             out[name]["sr_gap_to_full_oracle"] = out["full_oracle"]["sr"] - out[name]["sr"]
             out[name]["p_vs_full_oracle"] = test.p_value
+            out[name]["paired_vs_full_oracle"] = {
+                "returns": test.n,
+                "full_oracle_only": test.only_a,
+                "this_only": test.only_b,
+                "gap_ci95": paired_gap_ci(test.only_a, test.only_b, test.n),
+            }
     return out
+
+
+def paired_gap_ci(only_ref: int, only_this: int, n: int, z: float = 1.96) -> list[float] | None:
+    """Wald 95 % interval of the paired SR difference (reference minus this) from the
+    discordant counts of n pairs: (b - c) / n +- z sqrt(b + c - (b - c)^2 / n) / n."""
+    if n == 0:
+        return None
+    d = (only_ref - only_this) / n
+    half = z * np.sqrt(max(only_ref + only_this - (only_ref - only_this) ** 2 / n, 0.0)) / n
+    return [float(d - half), float(d + half)]
 
 
 def _synthetic(batch: int, seed: int):
@@ -274,7 +311,13 @@ def _timed(fn, args: tuple, reps: int) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--run", default=None, help="run directory of rtnav eval (omit: cost only)")
+    ap.add_argument(
+        "--run",
+        action="append",
+        default=[],
+        help="run directory of rtnav eval (omit: cost only); repeat it to pool several runs "
+        "(e.g. one per seed): every configuration's figures over all their Returns",
+    )
     ap.add_argument(
         "--cost-batch", type=int, default=16, help="rows of the cost benchmark (0: skip)"
     )
@@ -284,14 +327,19 @@ def main() -> None:
     env = environment()
     result: dict = {"benchmark": "belief", "targets": TARGETS}
     if args.run:
-        root = Path(args.run)
-        result["run"] = str(root)
-        cfg = root / "config.json"
-        if cfg.exists():
-            import json
+        import json
 
-            result["run_config"] = json.loads(cfg.read_text())
-        result["configurations"] = run_figures(root)
+        roots = [Path(r) for r in args.run]
+        configs = {}
+        for root in roots:
+            cfg = root / "config.json"
+            configs[str(root)] = json.loads(cfg.read_text()) if cfg.exists() else None
+        if len(roots) == 1:
+            result["run"], result["run_config"] = str(roots[0]), configs[str(roots[0])]
+        else:
+            result["runs"], result["run_configs"] = [str(r) for r in roots], configs
+            result["per_run"] = {str(r): run_figures(r) for r in roots}
+        result["configurations"] = run_figures(roots)
     if args.cost_batch > 0:
         result["decision_cost"] = decision_cost(args.cost_batch, args.reps)
         belief = result.get("configurations", {}).get("online_belief")
