@@ -142,6 +142,13 @@ class BeliefConfig:
     along-route progress past each anchor; a robot that cut a corner or was pushed off the
     route sideways stays in the cell whose anchor it passed beside, so the plain mode - 1 would
     send it back to an anchor the Oracle counts as passed. False: mode - 1."""
+    target_regress_after: int = 0
+    """Hysteresis of the read-out's progress, as the Oracle rows' target never goes back: the
+    target's search starts from the anchor the previous decision reached (`current`) unless the
+    mode is ahead of it or this many anchors or more behind it (a real step back or a wrong
+    advance the evidence has undone). Stuck recovery's 0.8 m drive back and a mode alternating
+    between two cells at a cell boundary otherwise send the target back to an anchor already
+    reached. 0: no hysteresis, the search starts from the mode."""
     target_skips_consistency: bool = True
     """For that read-out only, the target's registration counts without the consistency check
     when it is confident (>= good_confidence) and unimodal: the target hypothesis' prediction
@@ -181,6 +188,10 @@ class BeliefConfig:
                 raise ValueError(f"BeliefConfig.{name} must be in [0, 1]")
         if len(self.yaw_offsets_deg) < 1:
             raise ValueError("BeliefConfig.yaw_offsets_deg must hold at least one offset")
+        if self.target_regress_after < 0:
+            raise ValueError(
+                f"BeliefConfig.target_regress_after must be >= 0, got {self.target_regress_after}"
+            )
         if self.recovery_after < 1 or self.gate_stale < 0:
             raise ValueError("BeliefConfig needs recovery_after >= 1 and gate_stale >= 0")
         if not 0.0 < self.recovery_fraction <= 1.0:

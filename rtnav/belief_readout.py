@@ -65,6 +65,7 @@ def to_estimate_fields(
     memory: RouteMemory,
     registration: tuple[jax.Array, jax.Array, jax.Array] | None = None,
     config: BeliefConfig = DEFAULT_BELIEF,
+    reached: jax.Array | None = None,
 ) -> dict[str, jax.Array]:
     """route_estimate fields from the mode hypothesis: `pose` (robot in the odometry frame),
     route_estimate.geometry's fields towards the target anchor (bearing, distance, dx, dy,
@@ -81,20 +82,29 @@ def to_estimate_fields(
     registration's robot (the robot placed against the target's own scan); elsewhere the
     mode's anchor pose o the mode's offset. The bounds keep a target hypothesis that has slid
     along a corridor (its own fits consistent with its own wrong offset) from taking over the
-    read-out of a mode that is right."""
+    read-out of a mode that is right.
+
+    reached: optional [B] int32, the anchor the previous decision reached; with
+    config.target_regress_after > 0 the target's search starts there instead of at the mode
+    unless the mode is ahead of it or that many anchors behind (BeliefConfig)."""
     route_belief.check_state(state, memory)
     mode = jnp.argmax(state.log_prob, axis=-1).astype(jnp.int32)
     robot = pose2d.compose(
         route_memory.take(memory.pose, mode), route_memory.take(state.offset, mode)
     )
+    start = mode
+    if reached is not None and config.target_regress_after > 0:
+        reached = jnp.asarray(reached, jnp.int32)
+        behind = (mode > reached) & (mode < reached + config.target_regress_after)
+        start = jnp.where(behind, reached, mode)
     if config.target_by_projection:
         target = route_oracle.progress_target(
-            memory.pose[..., :2], robot[:, :2], mode, route_oracle.DEFAULT_ORACLE
+            memory.pose[..., :2], robot[:, :2], start, route_oracle.DEFAULT_ORACLE
         )
-        target = jnp.where(memory.count > 1, jnp.minimum(target, jnp.maximum(mode - 1, 0)), 0)
+        target = jnp.where(memory.count > 1, jnp.minimum(target, jnp.maximum(start - 1, 0)), 0)
     else:
-        target = jnp.maximum(mode - 1, 0)
-    current = jnp.minimum(mode, target + 1)
+        target = jnp.maximum(start - 1, 0)
+    current = jnp.minimum(start, target + 1)
     if registration is not None:
         window, accepted, pose = route_belief.check_window(
             state, registration[0], registration[2], "anchor_in_scan", registration[1], last=3

@@ -270,7 +270,7 @@ def track(
             confident = c.accepted & ~c.multimodal & (c.confidence >= bc.good_confidence)
             readable = usable | (c.valid & confident)
         own = (c.index, c.pose, readable)
-    fields = belief_readout.to_estimate_fields(post, memory, own, bc)
+    fields = belief_readout.to_estimate_fields(post, memory, own, bc, reached=state.current)
     current = fields.pop("current")
     pose = fields.pop("pose")
     new = state.replace(

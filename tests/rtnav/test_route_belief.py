@@ -374,3 +374,44 @@ def test_target_by_the_oracles_progress_rule():
     got2 = fields(s2, mem)
     np.testing.assert_allclose(np.asarray(got2["pose"][0, :2]), before[:2], atol=1e-5)
     assert int(got2["anchor_index"][0]) == 2
+
+
+def test_target_hysteresis_keeps_the_anchor_reached():
+    # Anchors 0..4 along +x (Return: 4 -> 0); the previous decision reached anchor 2 (target
+    # 1). The robot was driven back: the mode is anchor 3, the robot 0.6 m behind anchor 2
+    # (beyond the 0.35 m reach, facing home). Plain: the target goes back to 2. With
+    # hysteresis the search starts at the anchor reached: the robot is behind segment 2 -> 1,
+    # whose end stays the target.
+    mem = straight(1, 6, [5])
+    s = facing_home(rb.init_belief(mem))
+    s = s.replace(log_prob=jnp.log(jnp.asarray([[0.01, 0.01, 0.01, 0.96, 0.01, 0.0]])))
+    # Anchor 3's frame faces +x; the robot at x = 2.6 is 0.4 m past it on the way home.
+    s = s.replace(offset=s.offset.at[0, 3].set(jnp.asarray([-0.4, 0.0, math.pi])))
+    sticky = jax.jit(partial(br.to_estimate_fields, config=rb.BeliefConfig(target_regress_after=2)))
+    reached = jnp.asarray([2], jnp.int32)
+    plain = fields(s, mem)
+    assert int(plain["anchor_index"][0]) == 2 and int(plain["current"][0]) == 3
+    got = sticky(s, mem, reached=reached)
+    assert int(got["anchor_index"][0]) == 1 and int(got["current"][0]) == 2
+    np.testing.assert_allclose(float(got["distance"][0]), 1.6, atol=1e-5)
+    # Off (the default), `reached` changes nothing.
+    same = fields(s, mem, reached=reached)
+    assert int(same["anchor_index"][0]) == 2
+    # A mode two anchors behind the anchor reached moves the target back (a real step back
+    # or a wrong advance the evidence undid) ...
+    s4 = s.replace(log_prob=jnp.log(jnp.asarray([[0.01, 0.01, 0.01, 0.01, 0.96, 0.0]])))
+    s4 = s4.replace(offset=s4.offset.at[0, 4].set(jnp.asarray([-0.5, 0.0, math.pi])))
+    assert int(sticky(s4, mem, reached=reached)["anchor_index"][0]) == 3
+    # ... and a mode ahead of it advances it as without hysteresis.
+    s1 = s.replace(log_prob=jnp.log(jnp.asarray([[0.01, 0.96, 0.01, 0.01, 0.01, 0.0]])))
+    s1 = s1.replace(offset=s1.offset.at[0, 1].set(jnp.asarray([-0.5, 0.0, math.pi])))
+    assert (
+        int(sticky(s1, mem, reached=reached)["anchor_index"][0])
+        == int(fields(s1, mem)["anchor_index"][0])
+        == 0
+    )
+
+
+def test_target_regress_after_rejects_negative():
+    with pytest.raises(ValueError, match="target_regress_after"):
+        rb.BeliefConfig(target_regress_after=-1)
