@@ -142,6 +142,11 @@ class BeliefConfig:
     along-route progress past each anchor; a robot that cut a corner or was pushed off the
     route sideways stays in the cell whose anchor it passed beside, so the plain mode - 1 would
     send it back to an anchor the Oracle counts as passed. False: mode - 1."""
+    target_reach: float = 0.35
+    """m: the read-out's progress rule counts the target reached this close (the Oracle rows'
+    rule: route_oracle.OracleConfig.reach, 0.35 m). Smaller keeps the estimate's position
+    error from advancing the target before the robot is there: at a corner an early advance
+    aims the robot across it at the next anchor, often into the wall the route went round."""
     target_regress_after: int = 0
     """Hysteresis of the read-out's progress, as the Oracle rows' target never goes back: the
     target's search starts from the anchor the previous decision reached (`current`) unless the
@@ -161,7 +166,7 @@ class BeliefConfig:
         positive = (
             "progress_std_min", "temperature", "min_reliability", "score_epsilon",
             "consistency_translation", "consistency_rotation_deg", "edge_max_translation",
-            "edge_max_rotation_deg",
+            "edge_max_rotation_deg", "target_reach",
         )  # fmt: skip
         for name in positive + ("inlier_scale",):
             if not getattr(self, name) > 0:

@@ -99,7 +99,10 @@ def to_estimate_fields(
         start = jnp.where(behind, reached, mode)
     if config.target_by_projection:
         target = route_oracle.progress_target(
-            memory.pose[..., :2], robot[:, :2], start, route_oracle.DEFAULT_ORACLE
+            memory.pose[..., :2],
+            robot[:, :2],
+            start,
+            route_oracle.OracleConfig(reach=config.target_reach),
         )
         target = jnp.where(memory.count > 1, jnp.minimum(target, jnp.maximum(start - 1, 0)), 0)
     else:

@@ -415,3 +415,19 @@ def test_target_hysteresis_keeps_the_anchor_reached():
 def test_target_regress_after_rejects_negative():
     with pytest.raises(ValueError, match="target_regress_after"):
         rb.BeliefConfig(target_regress_after=-1)
+
+
+def test_target_reach_of_the_read_out():
+    # Anchors along +x; mode 3, the robot 0.3 m before anchor 2 on the way home: within the
+    # Oracle's 0.35 m reach (target 1), outside a 0.25 m one (target 2 until it gets there).
+    mem = straight(1, 6, [5])
+    s = facing_home(rb.init_belief(mem))
+    s = s.replace(log_prob=jnp.log(jnp.asarray([[0.01, 0.01, 0.01, 0.96, 0.01, 0.0]])))
+    s = s.replace(offset=s.offset.at[0, 3].set(jnp.asarray([-0.7, 0.0, math.pi])))
+    assert int(fields(s, mem)["anchor_index"][0]) == 1
+    tight = jax.jit(partial(br.to_estimate_fields, config=rb.BeliefConfig(target_reach=0.25)))
+    got = tight(s, mem)
+    assert int(got["anchor_index"][0]) == 2 and int(got["current"][0]) == 3
+    np.testing.assert_allclose(float(got["distance"][0]), 0.3, atol=1e-5)
+    with pytest.raises(ValueError, match="target_reach"):
+        rb.BeliefConfig(target_reach=0.0)
