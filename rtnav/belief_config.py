@@ -144,16 +144,21 @@ class BeliefConfig:
     send it back to an anchor the Oracle counts as passed. False: mode - 1."""
     target_reach: float = 0.35
     """m: the read-out's progress rule counts the target reached this close (the Oracle rows'
-    rule: route_oracle.OracleConfig.reach, 0.35 m). Smaller keeps the estimate's position
-    error from advancing the target before the robot is there: at a corner an early advance
-    aims the robot across it at the next anchor, often into the wall the route went round."""
-    target_regress_after: int = 0
+    rule: route_oracle.OracleConfig.reach, 0.35 m). Smaller would keep the estimate's position
+    error from advancing the target before the robot is there (at a corner, an early advance
+    aims the robot across it). Measured at 0.25 m with the hysteresis below on seeds 3-5: SR 99
+    of 137 either way; with 0.75 m strides the robot seldom decides within 0.35 m of its
+    target, so the target mostly moves on by being passed."""
+    target_regress_after: int = 2
     """Hysteresis of the read-out's progress, as the Oracle rows' target never goes back: the
     target's search starts from the anchor the previous decision reached (`current`) unless the
     mode is ahead of it or this many anchors or more behind it (a real step back or a wrong
-    advance the evidence has undone). Stuck recovery's 0.8 m drive back and a mode alternating
-    between two cells at a cell boundary otherwise send the target back to an anchor already
-    reached. 0: no hysteresis, the search starts from the mode."""
+    advance the evidence has undone). Without it stuck recovery's 0.8 m drive back, and a mode
+    alternating between two cells at a cell boundary, send the target back to an anchor
+    already reached. On the office benchmark's seeds 3-5 (137 Returns) it raised the share of
+    decisions whose target is the Oracle's from 86.0 to 92.2 % (behind it: 9.4 -> 1.8 %;
+    ahead: 4.6 -> 6.0 %) and left SR where it was (98 -> 99 of 137). 0: the search starts
+    from the mode."""
     target_skips_consistency: bool = True
     """For that read-out only, the target's registration counts without the consistency check
     when it is confident (>= good_confidence) and unimodal: the target hypothesis' prediction

@@ -389,13 +389,14 @@ def test_target_hysteresis_keeps_the_anchor_reached():
     s = s.replace(offset=s.offset.at[0, 3].set(jnp.asarray([-0.4, 0.0, math.pi])))
     sticky = jax.jit(partial(br.to_estimate_fields, config=rb.BeliefConfig(target_regress_after=2)))
     reached = jnp.asarray([2], jnp.int32)
+    off = jax.jit(partial(br.to_estimate_fields, config=rb.BeliefConfig(target_regress_after=0)))
     plain = fields(s, mem)
     assert int(plain["anchor_index"][0]) == 2 and int(plain["current"][0]) == 3
     got = sticky(s, mem, reached=reached)
     assert int(got["anchor_index"][0]) == 1 and int(got["current"][0]) == 2
     np.testing.assert_allclose(float(got["distance"][0]), 1.6, atol=1e-5)
-    # Off (the default), `reached` changes nothing.
-    same = fields(s, mem, reached=reached)
+    # Off, `reached` changes nothing.
+    same = off(s, mem, reached=reached)
     assert int(same["anchor_index"][0]) == 2
     # A mode two anchors behind the anchor reached moves the target back (a real step back
     # or a wrong advance the evidence undid) ...
