@@ -69,9 +69,10 @@ def to_estimate_fields(
 ) -> dict[str, jax.Array]:
     """route_estimate fields from the mode hypothesis: `pose` (robot in the odometry frame),
     route_estimate.geometry's fields towards the target anchor (bearing, distance, dx, dy,
-    remaining, home...) and `current`, the anchor reached (target + 1, at most the mode).
-    The target is max(mode - 1, 0), or with config.target_by_projection the oracle's progress
-    rule (route_oracle.progress_target) applied to the mode's robot from the mode on: a robot
+    remaining, home...) and `current`, the anchor reached (target + 1, at most the start).
+    The search starts at the mode (or at `reached`, below); the target is max(start - 1, 0),
+    or with config.target_by_projection the oracle's progress rule
+    (route_oracle.progress_target) applied to the mode's robot from the start on: a robot
     that cut a corner or left the route sideways heads for the end of the nearest segment
     ahead, as the Oracle rows' target does, not back to the anchor of its cell.
 
