@@ -122,30 +122,28 @@ def decision_figures(steps: dict, name: str) -> dict:
     return out
 
 
-def _pooled_tables(roots: list[Path]) -> tuple[dict, dict]:
-    """The runs' episode and decision tables concatenated, episode ids made unique per run
-    (run i's ids + i x 10^7) so pairs stay within a run's common Outbound."""
-    episodes, steps = [], []
-    for i, root in enumerate(roots):
-        e, s = _tables(root)
-        e = {**e, "episode_id": e["episode_id"].astype(np.int64) + i * 10**7}
-        s = {**s, "episode_id": s["episode_id"].astype(np.int64) + i * 10**7}
-        episodes.append(e)
-        steps.append(s)
-    cat = lambda tables: {  # noqa: E731
-        k: np.concatenate([t[k] for t in tables]) for k in set.intersection(*map(set, tables))
-    }
-    return cat(episodes), cat(steps)
+def pooled(tables: list[tuple[dict, dict]]) -> tuple[dict, dict]:
+    """Several runs' (episode, decision) tables as one, episode ids made unique per run (run
+    i's ids + i x 10^7) so pairs stay within a run's common Outbound."""
+
+    def cat(parts: list[dict]) -> dict:
+        parts = [
+            {**t, "episode_id": t["episode_id"].astype(np.int64) + i * 10**7}
+            for i, t in enumerate(parts)
+        ]
+        return {
+            k: np.concatenate([t[k] for t in parts]) for k in set.intersection(*map(set, parts))
+        }
+
+    return cat([e for e, _ in tables]), cat([s for _, s in tables])
 
 
-def run_figures(roots: Path | list[Path]) -> dict:
-    """Table I rows and decision figures of every configuration in the run (or the runs
-    pooled: every run's Returns counted once, pairs within each run's Outbound)."""
+def run_figures(episodes: dict, steps: dict) -> dict:
+    """Table I rows and decision figures of every configuration in a run's tables (or in
+    several runs' tables `pooled`: every run's Returns counted once, pairs within each run)."""
     from rtnav import metrics
     from rtnav.report import table_one
 
-    roots = [roots] if isinstance(roots, Path) else list(roots)
-    episodes, steps = _pooled_tables(roots)
     names = list(dict.fromkeys(episodes["configuration"].tolist()))
     rows = {r["configuration"]: r for r in table_one(episodes, names)}
     out = {}
@@ -338,8 +336,12 @@ def main() -> None:
             result["run"], result["run_config"] = str(roots[0]), configs[str(roots[0])]
         else:
             result["runs"], result["run_configs"] = [str(r) for r in roots], configs
-            result["per_run"] = {str(r): run_figures(r) for r in roots}
-        result["configurations"] = run_figures(roots)
+        tables = [_tables(root) for root in roots]
+        if len(roots) > 1:
+            result["per_run"] = {
+                str(r): run_figures(*t) for r, t in zip(roots, tables, strict=True)
+            }
+        result["configurations"] = run_figures(*pooled(tables))
     if args.cost_batch > 0:
         result["decision_cost"] = decision_cost(args.cost_batch, args.reps)
         belief = result.get("configurations", {}).get("online_belief")
