@@ -33,6 +33,17 @@ class BeliefConfig:
     """Total mass mixed in uniformly over recorded anchors after every step (no hypothesis
     dies, so a wrong belief can recover)."""
 
+    progress_on_arrival_edge: bool = False
+    """A hypothesis before its anchor measures its progress along the edge arriving at the
+    anchor (from k + 1), past it along the edge leaving it (towards k - 1); the robot is past
+    where it lies on the leaving side of the corner's bisector. False: along the leaving edge
+    throughout, which at a corner of angle a puts a robot still arriving d m before the
+    anchor at -d cos(a) of progress: inside the anchor's cell (whose target is the next
+    anchor) from 0.35 / cos(a) m before it, 0.5 m at 45 degrees, anywhere at 90."""
+    arrival_min_edge: float = 0.1
+    """m: an arriving edge shorter than this (a stuck run's anchors, measured onto one
+    place) has no direction of its own; the leaving edge's is used."""
+
     scan_odometry: bool = True
     """Measure the motion between decisions by registering the scan onto the previous
     decision's scan (seeded at the odometry increment, at no motion and at its rotation alone)
@@ -183,7 +194,7 @@ class BeliefConfig:
         for name in positive + ("inlier_scale",):
             if not getattr(self, name) > 0:
                 raise ValueError(f"BeliefConfig.{name} must be > 0, got {getattr(self, name)}")
-        for name in ("motion_noise", "cell_lead", "window_locality"):
+        for name in ("motion_noise", "cell_lead", "window_locality", "arrival_min_edge"):
             if getattr(self, name) < 0:
                 raise ValueError(f"BeliefConfig.{name} must be >= 0, got {getattr(self, name)}")
         if not 0 <= self.floor < 1:

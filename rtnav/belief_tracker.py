@@ -252,7 +252,7 @@ def track(
     ll = route_belief.candidate_log_likelihood(c, bc)
     measured = c.valid & (consistent | ~c.accepted)
     post = route_belief.update(pred, ll, c.index, measured, bc, temperature=temperature)
-    post = route_belief.correct_offsets(post, memory, c.index, c.pose, usable)
+    post = route_belief.correct_offsets(post, memory, c.index, c.pose, usable, bc)
     post = route_belief.rebin(post, memory, bc)
     post = _merge_belief(active, post, state.belief)
 
