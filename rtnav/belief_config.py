@@ -170,13 +170,6 @@ class BeliefConfig:
     decisions whose target is the Oracle's from 86.0 to 92.2 % (behind it: 9.4 -> 1.8 %;
     ahead: 4.6 -> 6.0 %) and left SR where it was (98 -> 99 of 137). 0: the search starts
     from the mode."""
-    progress_from_own_registration: bool = False
-    """The read-out's progress rule places the robot against the own registration of the
-    anchor it heads for (the first candidate target) when this decision registered it within
-    the consistency bounds of the mode's placement, instead of through the mode's offset: the
-    mode's placement reaches that anchor through the dead-reckoned edges between the two, and
-    at a corner their error advanced the target past an anchor the robot was still 0.4-0.5 m
-    from. False: the mode's placement."""
     target_skips_consistency: bool = True
     """For that read-out only, the target's registration counts without the consistency check
     when it is confident (>= good_confidence) and unimodal: the target hypothesis' prediction

@@ -98,21 +98,10 @@ def to_estimate_fields(
         reached = jnp.asarray(reached, jnp.int32)
         behind = (mode > reached) & (mode < reached + config.target_regress_after)
         start = jnp.where(behind, reached, mode)
-    if registration is not None:
-        window, accepted, pose = route_belief.check_window(
-            state, registration[0], registration[2], "anchor_in_scan", registration[1], last=3
-        )
-    progress = robot
-    if registration is not None and config.progress_from_own_registration:
-        # The anchor the robot heads for, registered: progress measured against its own scan,
-        # not through the mode's offset and the dead-reckoned edges between the two.
-        ahead = jnp.maximum(start - 1, 0)
-        own_ahead, ok = _own_robot(window, accepted, pose, ahead, robot, memory, config)
-        progress = jnp.where(ok[:, None], own_ahead, robot)
     if config.target_by_projection:
         target = route_oracle.progress_target(
             memory.pose[..., :2],
-            progress[:, :2],
+            robot[:, :2],
             start,
             route_oracle.OracleConfig(reach=config.target_reach),
         )
@@ -121,21 +110,16 @@ def to_estimate_fields(
         target = jnp.maximum(start - 1, 0)
     current = jnp.minimum(start, target + 1)
     if registration is not None:
-        own_robot, ok = _own_robot(window, accepted, pose, target, robot, memory, config)
-        robot = jnp.where(ok[:, None], own_robot, robot)
+        window, accepted, pose = route_belief.check_window(
+            state, registration[0], registration[2], "anchor_in_scan", registration[1], last=3
+        )
+        hit = accepted & (window == target[:, None])
+        first = jnp.argmax(hit, axis=1)
+        own = pose2d.invert(jnp.take_along_axis(pose, first[:, None, None], axis=1)[:, 0])
+        own_robot = pose2d.compose(route_memory.take(memory.pose, target), own)
+        d = pose2d.compose(pose2d.invert(robot), own_robot)
+        agree = (jnp.hypot(d[:, 0], d[:, 1]) <= config.consistency_translation) & (
+            jnp.abs(pose2d.wrap_angle(d[:, 2])) <= jnp.deg2rad(config.consistency_rotation_deg)
+        )
+        robot = jnp.where((jnp.any(hit, axis=1) & agree)[:, None], own_robot, robot)
     return dict(current=current, pose=robot, **route_estimate.geometry(memory, robot, target))
-
-
-def _own_robot(window, accepted, pose, anchor, robot, memory: RouteMemory, config: BeliefConfig):
-    """The robot [B, 3] placed against anchor [B]'s own registration (the first accepted one
-    in window [B, W], anchor_in_scan pose [B, W, 3]) and [B] bool: there is one and it lies
-    within the consistency bounds of `robot`, the mode's placement."""
-    hit = accepted & (window == anchor[:, None])
-    first = jnp.argmax(hit, axis=1)
-    own = pose2d.invert(jnp.take_along_axis(pose, first[:, None, None], axis=1)[:, 0])
-    own_robot = pose2d.compose(route_memory.take(memory.pose, anchor), own)
-    d = pose2d.compose(pose2d.invert(robot), own_robot)
-    agree = (jnp.hypot(d[:, 0], d[:, 1]) <= config.consistency_translation) & (
-        jnp.abs(pose2d.wrap_angle(d[:, 2])) <= jnp.deg2rad(config.consistency_rotation_deg)
-    )
-    return own_robot, jnp.any(hit, axis=1) & agree

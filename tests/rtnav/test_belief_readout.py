@@ -141,36 +141,3 @@ def test_target_reach_of_the_read_out():
     np.testing.assert_allclose(float(got["distance"][0]), 0.3, atol=1e-5)
     with pytest.raises(ValueError, match="target_reach"):
         rb.BeliefConfig(target_reach=0.0)
-
-
-def test_progress_from_the_own_registration_of_the_anchor_ahead():
-    # Anchors along +x (Return: 4 -> 0), mode 3 (target 2), robot facing home. Anchor 3's
-    # offset places the robot at x = 2.2, within the 0.35 m reach of anchor 2; anchor 2's own
-    # registration places it at x = 2.6, 0.6 m before it (the edge 3 -> 2 was dead-reckoned).
-    mem = straight(1, 6, [5])
-    s = facing_home(rb.init_belief(mem))
-    s = s.replace(log_prob=jnp.log(jnp.asarray([[0.01, 0.01, 0.01, 0.96, 0.01, 0.0]])))
-    s = s.replace(offset=s.offset.at[0, 3].set(jnp.asarray([-0.8, 0.0, math.pi])))
-    window = jnp.asarray([[3, 2]])
-    seen = jnp.asarray([[[0.8, 0.0, -math.pi], [0.6, 0.0, -math.pi]]])
-    both = jnp.asarray([[True, True]])
-    own = jax.jit(
-        partial(br.to_estimate_fields, config=rb.BeliefConfig(progress_from_own_registration=True))
-    )
-    assert int(fields(s, mem, (window, seen, both))["anchor_index"][0]) == 1
-    got = own(s, mem, (window, seen, both))
-    assert int(got["anchor_index"][0]) == 2 and int(got["current"][0]) == 3
-    np.testing.assert_allclose(np.asarray(got["pose"][0, :2]), [2.6, 0.0], atol=1e-5)
-    np.testing.assert_allclose(float(got["distance"][0]), 0.6, atol=1e-5)
-    # Not registered (or not accepted): progress through the mode's placement, as without.
-    unseen = own(s, mem, (window, seen, jnp.asarray([[True, False]])))
-    assert int(unseen["anchor_index"][0]) == 1
-    # The other way round: the mode places the robot 0.6 m before anchor 2, its own
-    # registration 0.2 m from it: the target moves on to anchor 1.
-    s_far = s.replace(offset=s.offset.at[0, 3].set(jnp.asarray([-0.4, 0.0, math.pi])))
-    near = seen.at[0, 1, 0].set(0.2)
-    assert int(fields(s_far, mem, (window, near, both))["anchor_index"][0]) == 2
-    assert int(own(s_far, mem, (window, near, both))["anchor_index"][0]) == 1
-    # A registration outside the consistency bounds of the mode's placement is not evidence.
-    slid = seen.at[0, 1, 0].set(1.4)
-    assert int(own(s, mem, (window, slid, both))["anchor_index"][0]) == 1
