@@ -33,13 +33,17 @@ class BeliefConfig:
     """Total mass mixed in uniformly over recorded anchors after every step (no hypothesis
     dies, so a wrong belief can recover)."""
 
-    progress_on_arrival_edge: bool = False
+    progress_on_arrival_edge: bool = True
     """A hypothesis before its anchor measures its progress along the edge arriving at the
     anchor (from k + 1), past it along the edge leaving it (towards k - 1); the robot is past
     where it lies on the leaving side of the corner's bisector. False: along the leaving edge
     throughout, which at a corner of angle a puts a robot still arriving d m before the
     anchor at -d cos(a) of progress: inside the anchor's cell (whose target is the next
-    anchor) from 0.35 / cos(a) m before it, 0.5 m at 45 degrees, anywhere at 90."""
+    anchor) from 0.35 / cos(a) m before it, 0.5 m at 45 degrees, anywhere at 90. There the
+    target moved on early and the robot, aimed across the corner at a wall, turned left and
+    right in front of it until the Return budget ran out. On the office benchmark's six seeds
+    (267 Returns) it raised the share of decisions whose target is the Oracle's from 93.2 to
+    94.1 % (ahead of it: 4.9 -> 3.8 %; seed 3: 10.4 -> 4.8 %) and SR from 201 to 202."""
     arrival_min_edge: float = 0.1
     """m: an arriving edge shorter than this (a stuck run's anchors, measured onto one
     place) has no direction of its own; the leaving edge's is used."""

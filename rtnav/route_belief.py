@@ -10,7 +10,8 @@ reached). Per hypothesis the belief keeps a continuous part:
   reads (bearing and distance to the target).
 
 Motion (`predict`): hypothesis i's pose is composed with the odometry increment and its
-progress advances by the increment's projection on the Return direction at anchor i, a (signed)
+progress advances by the increment's projection on the Return direction at anchor i (before a
+corner anchor, on the edge arriving at it: BeliefConfig.progress_on_arrival_edge), a (signed)
 a_i; its position is then Gaussian in route distance, N(progress_i + a_i, sigma^2) with
 sigma^2 = progress_std_min^2 + motion_noise^2 * path (path: metres travelled), and its mass goes
 to each anchor j in proportion to the Gaussian's integral over j's cell (from the recorded

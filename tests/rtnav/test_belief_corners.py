@@ -1,5 +1,6 @@
-"""Route belief at corners (BeliefConfig.progress_on_arrival_edge): a robot still arriving at
-a corner anchor stays in the cell before it; on a straight route nothing changes."""
+"""Route belief at corners (BeliefConfig.progress_on_arrival_edge, the default): a robot still
+arriving at a corner anchor stays in the cell before it; on a straight route, and before the
+Return's first anchor, nothing changes."""
 
 from __future__ import annotations
 
@@ -15,8 +16,8 @@ from rtnav import route_belief as rb
 from rtnav.kernels import pose2d
 from tests.rtnav.belief_memories import straight
 
-OLD = rb.BeliefConfig(floor=0.0)
-NEW = rb.BeliefConfig(floor=0.0, progress_on_arrival_edge=True)
+OLD = rb.BeliefConfig(floor=0.0, progress_on_arrival_edge=False)
+NEW = rb.BeliefConfig(floor=0.0)
 
 correct = partial(jax.jit, static_argnames="cfg")(
     lambda s, m, w, p, a, cfg: rb.correct_offsets(s, m, w, p, a, cfg)
