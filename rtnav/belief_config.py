@@ -42,8 +42,10 @@ class BeliefConfig:
     anchor) from 0.35 / cos(a) m before it, 0.5 m at 45 degrees, anywhere at 90. There the
     target moved on early and the robot, aimed across the corner at a wall, turned left and
     right in front of it until the Return budget ran out. On the office benchmark's six seeds
-    (267 Returns) it raised the share of decisions whose target is the Oracle's from 93.2 to
-    94.1 % (ahead of it: 4.9 -> 3.8 %; seed 3: 10.4 -> 4.8 %) and SR from 201 to 202."""
+    (267 Returns, same row layouts) it raised the share of decisions whose target is the
+    Oracle's from 93.2 to 94.4 % (ahead of it: 4.9 -> 3.6 %; seed 3: 10.4 -> 4.8 %) and left
+    SR where it was (201 of 267; the two traced corner failures now succeed, other episodes
+    flip both ways)."""
     arrival_min_edge: float = 0.1
     """m: an arriving edge shorter than this (a stuck run's anchors, measured onto one
     place) has no direction of its own; the leaving edge's is used."""
