@@ -11,7 +11,7 @@ reached). Per hypothesis the belief keeps a continuous part:
 
 Motion (`predict`): hypothesis i's pose is composed with the odometry increment and its
 progress advances by the increment's projection on the Return direction at anchor i (before a
-corner anchor, on the edge arriving at it: BeliefConfig.progress_on_arrival_edge), a (signed)
+corner anchor, on the edge arriving at it: rtnav.route_progress), a (signed)
 a_i; its position is then Gaussian in route distance, N(progress_i + a_i, sigma^2) with
 sigma^2 = progress_std_min^2 + motion_noise^2 * path (path: metres travelled), and its mass goes
 to each anchor j in proportion to the Gaussian's integral over j's cell (from the recorded
@@ -43,6 +43,7 @@ import jax.numpy as jnp
 from flax import struct
 from jax.scipy.special import logsumexp, ndtr
 
+from rtnav import route_progress
 from rtnav.belief_config import DEFAULT_BELIEF, BeliefConfig
 from rtnav.kernels import pose2d
 from rtnav.route_memory import RouteMemory
@@ -235,7 +236,8 @@ def predict(
         path = jnp.maximum(path, 0.0)
     moved = pose2d.compose(state.offset, odom_delta[:, None])  # [B, K, 3]
     step = moved[..., :2] - state.offset[..., :2]
-    advance = jnp.sum(step * _progress_direction(memory, state.progress, config), axis=-1)
+    along = route_progress.progress_direction(memory, state.progress, config)
+    advance = jnp.sum(step * along, axis=-1)
     return _redistribute(
         state.replace(offset=moved), memory, state.progress + advance, path, config, floor=True
     )
@@ -353,18 +355,6 @@ def candidate_log_likelihood(candidates, config: BeliefConfig = DEFAULT_BELIEF) 
     )
 
 
-def _route_direction(memory: RouteMemory) -> jax.Array:
-    """[B, K, 2] unit Return direction at each anchor in its own frame: towards k - 1, or for
-    anchor 0 away from anchor 1; (1, 0) where degenerate."""
-    inv = pose2d.invert(memory.pose)
-    prev = jnp.concatenate([memory.pose[:, :1], memory.pose[:, :-1]], axis=1)
-    to_prev = pose2d.compose(inv, prev)[..., :2]
-    from_next = -pose2d.compose(inv[:, :1], memory.pose[:, 1:2])[..., :2]  # anchor 0
-    v = jnp.concatenate([from_next, to_prev[:, 1:]], axis=1)
-    n = jnp.linalg.norm(v, axis=-1, keepdims=True)
-    return jnp.where(n > 1e-6, v / jnp.where(n > 1e-6, n, 1.0), jnp.asarray([1.0, 0.0]))
-
-
 def correct_offsets(
     state: BeliefState,
     memory: RouteMemory,
@@ -378,7 +368,7 @@ def correct_offsets(
     tracker_candidates.Candidates.pose) was accepted [B, W] bool get offset = inv(pose) and
     progress = its projection on the Return direction at the anchor (with
     config.progress_on_arrival_edge, on the edge arriving at the anchor while the robot is
-    before it: `_progress_direction`). Masses are unchanged."""
+    before it: `route_progress.progress_direction`). Masses are unchanged."""
     check_state(state, memory)
     window, accepted, pose = check_window(
         state, window, accepted, "anchor_in_scan", anchor_in_scan, last=3
@@ -387,7 +377,7 @@ def correct_offsets(
     robot = pose2d.invert(pose)  # robot in the anchor frame
     got = jnp.any(onehot, axis=1)
     off = jnp.sum(jnp.where(onehot[..., None], robot[:, :, None], 0.0), axis=1)
-    prog = _progress_of(memory, off[..., :2], config)
+    prog = route_progress.progress_of(memory, off[..., :2], config)
     return state.replace(
         offset=jnp.where(got[..., None], off, state.offset),
         progress=jnp.where(got, prog, state.progress),
@@ -458,43 +448,3 @@ def window_with(
         jnp.arange(index.shape[1]) == index.shape[1] - 1
     )[None, :]
     return jnp.where(put, anchor[:, None], index), valid | put
-
-
-def _arrival_direction(memory: RouteMemory, min_edge: float) -> tuple[jax.Array, jax.Array]:
-    """[B, K, 2] unit direction of the Return edge arriving at each anchor (from k + 1 to k)
-    in the anchor's own frame, and [B, K] bool where it exists (k + 1 recorded, the edge at
-    least min_edge m long)."""
-    inv = pose2d.invert(memory.pose)
-    nxt = jnp.concatenate([memory.pose[:, 1:], memory.pose[:, -1:]], axis=1)
-    v = -pose2d.compose(inv, nxt)[..., :2]
-    n = jnp.linalg.norm(v, axis=-1)
-    k = memory.pose.shape[1]
-    ok = (jnp.arange(k)[None, :] + 1 < memory.count[:, None]) & (n >= min_edge)
-    return v / jnp.where(ok, n, 1.0)[..., None], ok
-
-
-def _progress_of(memory: RouteMemory, xy: jax.Array, config: BeliefConfig) -> jax.Array:
-    """[B, K] progress of robots at xy [B, K, 2] (each in its anchor's frame): the projection
-    on the Return direction at the anchor, or with config.progress_on_arrival_edge, for a
-    robot before the anchor, on the edge arriving at it (see `_progress_direction`)."""
-    out = _route_direction(memory)
-    if not config.progress_on_arrival_edge:
-        return jnp.sum(xy * out, axis=-1)
-    arrive, ok = _arrival_direction(memory, config.arrival_min_edge)
-    # Past the anchor where the robot lies on the leaving side of the corner's bisector.
-    past = ~ok | (jnp.sum(xy * (arrive + out), axis=-1) >= 0.0)
-    return jnp.where(past, jnp.sum(xy * out, axis=-1), jnp.sum(xy * arrive, axis=-1))
-
-
-def _progress_direction(memory: RouteMemory, progress: jax.Array, config: BeliefConfig):
-    """[B, K, 2] direction along which each hypothesis' motion advances its progress: the
-    Return direction at the anchor, or with config.progress_on_arrival_edge the edge arriving
-    at it while the hypothesis is before the anchor (progress < 0). At a corner the Return
-    direction is the leaving edge's, on which a robot still arriving projects short of its
-    true distance to the anchor (at 90 degrees, onto zero): it enters the anchor's cell,
-    whose target is the anchor after, while still on its way to the corner."""
-    out = _route_direction(memory)
-    if not config.progress_on_arrival_edge:
-        return out
-    arrive, ok = _arrival_direction(memory, config.arrival_min_edge)
-    return jnp.where((ok & (progress < 0.0))[..., None], arrive, out)
