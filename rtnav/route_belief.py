@@ -368,7 +368,7 @@ def correct_offsets(
     tracker_candidates.Candidates.pose) was accepted [B, W] bool get offset = inv(pose) and
     progress = its projection on the Return direction at the anchor (with
     config.progress_on_arrival_edge, on the edge arriving at the anchor while the robot is
-    before it: `route_progress.progress_direction`). Masses are unchanged."""
+    before it: `route_progress.progress_of`). Masses are unchanged."""
     check_state(state, memory)
     window, accepted, pose = check_window(
         state, window, accepted, "anchor_in_scan", anchor_in_scan, last=3
