@@ -117,29 +117,73 @@ PAPER_TABLE = (
 )
 
 
+_ESTIMATES = {"none": ESTIMATE_NONE, "oracle": ESTIMATE_ORACLE, "online": ESTIMATE_ONLINE}
+_GATES = {"joint": GATE_JOINT, "none": GATE_NONE, "per_component": GATE_PER_COMPONENT}
+_TRUE, _FALSE = ("true", "on", "yes", "1"), ("false", "off", "no", "0")
+
+
+def _field_value(name: str, key: str, text: str, kind: type):
+    """One `key=value` of an override, parsed to the field's type (one-line ValueError)."""
+    t = text.strip().lower()
+    if key in ("estimate", "gate"):
+        table = _ESTIMATES if key == "estimate" else _GATES
+        if t in table:
+            return table[t]
+        raise ValueError(f"configuration {name!r}: {key} must be one of {', '.join(table)}")
+    if kind is bool:
+        if t in _TRUE or t in _FALSE:
+            return t in _TRUE
+        raise ValueError(f"configuration {name!r}: {key} must be true or false, got {text!r}")
+    try:
+        return float(t)
+    except ValueError:
+        raise ValueError(f"configuration {name!r}: {key} must be a number, got {text!r}") from None
+
+
+def _overrides(name: str, base: Configuration, items: list[str]) -> Configuration:
+    """base with `key=value` field overrides (a one-off ablation row), named `name`."""
+    kinds = {f: type(v) for f, v in asdict(base).items() if f != "name"}
+    changes: dict = {}
+    for item in items:
+        key, eq, value = item.partition("=")
+        key = key.strip()
+        if not eq or key not in kinds:
+            raise ValueError(
+                f"configuration {name!r}: {item!r} is not key=value with key one of "
+                f"{', '.join(kinds)}"
+            )
+        changes[key] = _field_value(name, key, value, kinds[key])
+    return replace(base, name=name, **changes)
+
+
 def _one(name: str) -> Configuration:
-    """A built-in name, or base@p/b/d: the base with guard thresholds (r_pose, r_bearing,
-    r_distance), as `with_thresholds` names its copies."""
-    base, sep, thr = name.partition("@")
+    """A built-in name, base@p/b/d: the base with guard thresholds (r_pose, r_bearing,
+    r_distance), as `with_thresholds` names its copies, and either followed by `:key=value`
+    field overrides (`online_belief:stuck_recovery=off:turn_margin_deg=0`)."""
+    head, *items = name.split(":")
+    base, sep, thr = head.partition("@")
     if base not in BUILTIN:
         raise ValueError(f"unknown configuration {base!r}; choose from {', '.join(BUILTIN)}")
     if not sep:
-        return BUILTIN[base]
-    try:
-        p, b, d = (float(v) for v in thr.split("/"))
-    except ValueError:
-        raise ValueError(
-            f"configuration {name!r}: thresholds must be @r_pose/r_bearing/r_distance, "
-            "e.g. online@0.7/0.68/0.74"
-        ) from None
-    return with_thresholds(BUILTIN[base], [(p, b, d)])[0]
+        row = BUILTIN[base]
+    else:
+        try:
+            p, b, d = (float(v) for v in thr.split("/"))
+        except ValueError:
+            raise ValueError(
+                f"configuration {name!r}: thresholds must be @r_pose/r_bearing/r_distance, "
+                "e.g. online@0.7/0.68/0.74"
+            ) from None
+        row = with_thresholds(BUILTIN[base], [(p, b, d)])[0]
+    return _overrides(name, row, items) if items else row
 
 
 def resolve(names: str | list[str]) -> list[Configuration]:
     """'a,b,c' or [a, b, c] -> configurations; unknown names raise a one-line ValueError.
 
     A name may carry guard thresholds, `online@0.8/0.6/0.74`, so a closed-loop threshold
-    sweep is a list of names in one run (every row returns from the same Outbound).
+    sweep is a list of names in one run (every row returns from the same Outbound), and field
+    overrides, `full_oracle:stuck_recovery=on`, so an ablation is a row too.
     """
     items = [n.strip() for n in names.split(",")] if isinstance(names, str) else list(names)
     items = [n for n in items if n]

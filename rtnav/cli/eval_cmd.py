@@ -14,7 +14,9 @@ def eval_command(
     configs: str = typer.Option(
         None,
         "--configs",
-        help="comma-separated configurations (default: the paper's six; also: no_gate)",
+        help="comma-separated configurations (default: the paper's six; also: no_gate, "
+        "online_belief); NAME@p/b/d sets the guard thresholds, NAME:key=value[:key=value] "
+        "overrides fields (e.g. full_oracle:stuck_recovery=on)",
     ),
     episodes: int = typer.Option(None, help="number of Outbound episodes [default: 16]"),
     family: str = typer.Option(None, help="scene family [default: office]"),

@@ -118,6 +118,32 @@ def test_threshold_suffix_makes_sweep_rows():
             C.resolve(bad)
 
 
+def test_field_overrides_make_ablation_rows():
+    rows = C.resolve(
+        "full_oracle:stuck_recovery=on:turn_margin_deg=2,online@0.8/0.6/0.74:gate=none"
+    )
+    a, b = rows
+    assert a.name == "full_oracle:stuck_recovery=on:turn_margin_deg=2"
+    assert a.stuck_recovery and a.turn_margin_deg == 2.0 and a.estimate == C.ESTIMATE_ORACLE
+    assert (a.hint, a.arbiter, a.verifier) == (True, True, True)
+    assert b.gate == C.GATE_NONE and b.r_pose == 0.8 and b.estimate == C.ESTIMATE_ONLINE
+    # Unchanged fields are the base's: the override row differs from it in what was named only.
+    base = C.BUILTIN["full_oracle"].to_dict()
+    changed = {k for k, v in a.to_dict().items() if base[k] != v}
+    assert changed == {"name", "stuck_recovery", "turn_margin_deg"}
+    for bad in (
+        "online:bogus=1",
+        "online:hint",
+        "online:hint=maybe",
+        "online:turn_margin_deg=x",
+        "online:turn_margin_deg=30",
+        "online:estimate=sonar",
+        "full_oracle:belief=on",
+    ):
+        with pytest.raises(ValueError):
+            C.resolve(bad)
+
+
 def test_remote_policy_from_settings():
     from rtnav.envs.render import RgbFrames
     from rtnav.policy_factory import frame_provider, make_policy
