@@ -196,10 +196,16 @@ def paired_gap_ci(only_ref: int, only_this: int, n: int, z: float = 1.96) -> lis
     return [float(d - half), float(d + half)]
 
 
-def _synthetic(batch: int, seed: int):
+OFFICE_ANCHORS = (9, 21)
+"""Anchors per memory of the synthetic rows, [lo, hi): the office benchmark's Returns start
+from 9-20 recorded anchors (median 15; seed 1, 41 Returns) of the 64 slots."""
+
+
+def _synthetic(batch: int, seed: int, anchors: tuple[int, int] = OFFICE_ANCHORS):
     """A batch of Return rows: memories of a straight-and-turning walk through random boxes
-    (K = 64 slots, ~40 anchors of 512 points), odometry a little past the last anchor, and the
-    scan of the current pose (the same point cloud at the anchor nearest it, jittered)."""
+    (K = 64 slots, anchors [lo, hi) of 512 points each), odometry a little past the last
+    anchor, and the scan of the current pose (the same point cloud at the anchor nearest it,
+    jittered)."""
     import jax.numpy as jnp
 
     from rtnav import odometry
@@ -209,7 +215,7 @@ def _synthetic(batch: int, seed: int):
     cfg = rm.MemoryConfig()
     k, p = cfg.capacity, cfg.points
     mem = rm.init_memory(batch, cfg)
-    count = rng.integers(30, 50, size=batch).astype(np.int32)
+    count = rng.integers(*anchors, size=batch).astype(np.int32)
     yaw = np.cumsum(rng.normal(0, 0.15, size=(batch, k)), axis=1)
     step = np.stack([np.cos(yaw), np.sin(yaw)], -1)
     xy = np.concatenate([np.zeros((batch, 1, 2)), np.cumsum(step[:, :-1], axis=1)], axis=1)
@@ -232,7 +238,9 @@ def _synthetic(batch: int, seed: int):
     return mem, odom, jnp.asarray(scan), jnp.ones((batch, p), bool), count
 
 
-def decision_cost(batch: int, reps: int, seed: int = 0) -> dict:
+def decision_cost(
+    batch: int, reps: int, seed: int = 0, anchors: tuple[int, int] = OFFICE_ANCHORS
+) -> dict:
     """Median seconds per jitted decision of both trackers on the same synthetic batch."""
     import jax
     import jax.numpy as jnp
@@ -240,7 +248,7 @@ def decision_cost(batch: int, reps: int, seed: int = 0) -> dict:
     from rtnav import belief_tracker, edge_refinement, route_tracker
     from rtnav.tracker_config import DEFAULT_TRACKER
 
-    mem, odom, scan, mask, count = _synthetic(batch, seed)
+    mem, odom, scan, mask, count = _synthetic(batch, seed, anchors)
     rows = jnp.ones((batch,), bool)
     state = route_tracker.init_tracker(mem, odom, rows, DEFAULT_TRACKER)
     # Both trackers mid-route: the state at the anchor the odometry is near.
@@ -256,7 +264,7 @@ def decision_cost(batch: int, reps: int, seed: int = 0) -> dict:
     # Mid-route: the belief rows' edges were measured at their first decision (timed below).
     state = state.replace(anchors_refined=rows)
     trackers = (("paper_tracker", route_tracker.track), ("belief_tracker", belief_tracker.track))
-    out = {"batch": batch}
+    out = {"batch": batch, "anchors_per_row": [int(count.min()), int(count.max())]}
     for phase, st in (("tracking", state), ("recovery", state.replace(fail_streak=rows * 99))):
         got = {}
         for name, fn in trackers:
@@ -272,8 +280,8 @@ def decision_cost(batch: int, reps: int, seed: int = 0) -> dict:
     out["edge_refinement"] = _timed(
         jax.jit(lambda m: edge_refinement.refine(m, DEFAULT_TRACKER).pose), (mem,), reps
     )
-    out["edge_refinement"]["registrations_per_row"] = edge_refinement.registrations(
-        mem.capacity, DEFAULT_TRACKER
+    out["edge_refinement"]["registrations_per_row"] = float(
+        np.mean(np.asarray(edge_refinement.registrations(mem.count, DEFAULT_TRACKER)))
     )
     return out
 
@@ -320,8 +328,20 @@ def main() -> None:
         "--cost-batch", type=int, default=16, help="rows of the cost benchmark (0: skip)"
     )
     ap.add_argument("--reps", type=int, default=5)
+    ap.add_argument(
+        "--anchors",
+        default=f"{OFFICE_ANCHORS[0]}:{OFFICE_ANCHORS[1]}",
+        help="recorded anchors per synthetic memory, LO:HI (HI exclusive, at most 64) "
+        "[default: the office benchmark's]",
+    )
     ap.add_argument("--out", default=None, help="JSON path (default results/belief_<backend>.json)")
     args = ap.parse_args()
+    try:
+        lo, hi = (int(v) for v in args.anchors.split(":"))
+    except ValueError:
+        ap.error(f"--anchors must be LO:HI, got {args.anchors!r}")
+    if not 2 <= lo < hi <= 65:
+        ap.error(f"--anchors needs 2 <= LO < HI <= 65, got {args.anchors!r}")
     env = environment()
     result: dict = {"benchmark": "belief", "targets": TARGETS}
     if args.run:
@@ -343,7 +363,7 @@ def main() -> None:
             }
         result["configurations"] = run_figures(*pooled(tables))
     if args.cost_batch > 0:
-        result["decision_cost"] = decision_cost(args.cost_batch, args.reps)
+        result["decision_cost"] = decision_cost(args.cost_batch, args.reps, anchors=(lo, hi))
         belief = result.get("configurations", {}).get("online_belief")
         if belief and belief.get("outbound"):
             result["decision_cost"]["amortised"] = amortised_ratio(

@@ -144,7 +144,7 @@ def refine_anchors(
     need = state.active & (state.decisions == 0) & ~state.anchors_refined
 
     def run(s):
-        got = edge_refinement.refine(memory, config)
+        got = edge_refinement.refine(memory, config, need)
         pose = jnp.where(need[:, None, None], got.pose, s.anchor_pose)
         cumdist = jnp.where(need[:, None], got.cumdist, s.anchor_cumdist)
         fresh = route_belief.init_belief(edge_refinement.view(memory, pose, cumdist), s.last_odom)
@@ -302,7 +302,7 @@ def track(
     cost = (
         (bc.window * s_t + s_o) * active.astype(i32)
         + bc.window * s_r * in_rec.astype(i32)
-        + edge_refinement.registrations(memory.capacity, config) * refined.astype(i32)
+        + edge_refinement.registrations(memory.count, config) * refined.astype(i32)
     )
     f32 = jnp.float32
     summary_cols = jnp.stack(

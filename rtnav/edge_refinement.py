@@ -54,27 +54,23 @@ def recorded_edges(pose: jax.Array) -> jax.Array:
     return jnp.concatenate([jnp.zeros_like(pose[:, :1]), rel], axis=1)
 
 
-def registrations(capacity: int, config: TrackerConfig) -> int:
-    """Registrations (edge x seed) `measure_edges` runs per row of a K = capacity memory."""
-    return max(capacity - 1, 0) * 2 * len(config.belief.yaw_offsets_deg)
+def registrations(count: jax.Array, config: TrackerConfig) -> jax.Array:
+    """[B] registrations (edge x seed) `measure_edges` runs for rows of `count` anchors: the
+    recorded edges only, (count - 1) x 2 seeds x the yaw fan (slots past count are skipped)."""
+    edges = jnp.maximum(jnp.asarray(count, jnp.int32) - 1, 0)
+    return edges * 2 * len(config.belief.yaw_offsets_deg)
 
 
-def measure_edges(
-    memory: RouteMemory, recorded: jax.Array, config: TrackerConfig
-) -> tuple[jax.Array, jax.Array]:
-    """Every edge k -> k - 1 registered (anchor k - 1 onto anchor k's scan, one row per edge),
-    seeded from recorded [B, K, 3] (`recorded_edges` of memory.pose).
-    Returns (edge [B, K, 3] as `recorded_edges`, the measured one where it passed; ok [B, K])."""
+EDGE_CHUNKS = 8
+"""The batch's edge registrations run in this many chunks, the edges in use first; chunks
+holding only unused slots (past a row's count, or rows not asked for) are skipped, so the cost
+follows the anchors recorded (office routes: 9-20 of 64 slots), not the capacity."""
+
+
+def _fit_edges(scan, scan_mask, src, src_mask, prior, config: TrackerConfig):
+    """Registers edge problems [N] (scan [N, P, 2], src [N, 1, P, 2], prior [N, 1, 3]) with
+    both seed sets; returns (measured edge [N, 3], fit passed [N] bool)."""
     bc = config.belief
-    b, k = memory.count.shape[0], memory.capacity
-    if k < 2:
-        return recorded, jnp.zeros((b, k), bool)
-    p = memory.points.shape[2]
-    scan = memory.points[:, 1:].reshape(b * (k - 1), p, 2)
-    scan_mask = memory.mask[:, 1:].reshape(b * (k - 1), p)
-    src = memory.points[:, :-1].reshape(b * (k - 1), 1, p, 2)
-    src_mask = memory.mask[:, :-1].reshape(b * (k - 1), 1, p)
-    prior = recorded[:, 1:].reshape(b * (k - 1), 1, 3)
     # Seeded at the recorded edge and at its rotation alone (anchors recorded where the robot
     # stood still), each with the belief's yaw fan.
     seeds = jnp.concatenate(
@@ -95,14 +91,61 @@ def measure_edges(
         & (fit.confidence >= bc.edge_min_confidence)
         & (jnp.hypot(change[..., 0], change[..., 1]) <= bc.edge_max_translation)
         & (jnp.abs(pose2d.wrap_angle(change[..., 2])) <= jnp.deg2rad(bc.edge_max_rotation_deg))
-    ).reshape(b, k - 1)
+    )
+    return fit.pose[:, 0], ok[:, 0]
+
+
+def measure_edges(
+    memory: RouteMemory,
+    recorded: jax.Array,
+    config: TrackerConfig,
+    rows: jax.Array | None = None,
+    chunks: int = EDGE_CHUNKS,
+) -> tuple[jax.Array, jax.Array]:
+    """Every edge k -> k - 1 in use registered (anchor k - 1 onto anchor k's scan), seeded from
+    recorded [B, K, 3] (`recorded_edges` of memory.pose); rows [B] bool (None: all) limits it
+    to the rows asked for. The problems in use are gathered to the front and registered in
+    `chunks` chunks, skipping those past the last one in use (per-problem results do not
+    depend on the chunking: chunks=1 registers every slot).
+    Returns (edge [B, K, 3] as `recorded_edges`, the measured one where it passed; ok [B, K])."""
+    b, k = memory.count.shape[0], memory.capacity
+    if k < 2:
+        return recorded, jnp.zeros((b, k), bool)
+    if chunks < 1:
+        raise ValueError(f"chunks must be >= 1, got {chunks}")
+    n, p = b * (k - 1), memory.points.shape[2]
     slot = jnp.arange(1, k)[None]
+    asked = jnp.ones((b,), bool) if rows is None else jnp.asarray(rows, bool)
+    in_use = ((slot < memory.count[:, None]) & asked[:, None]).reshape(n)
+    size = -(-n // chunks)
+    order = jnp.argsort(~in_use, stable=True)  # problems in use first, in slot order
+    order = jnp.concatenate([order, jnp.zeros(chunks * size - n, order.dtype)])
+    needed = jnp.sum(in_use)
+    flat = (
+        memory.points[:, 1:].reshape(n, p, 2),
+        memory.mask[:, 1:].reshape(n, p),
+        memory.points[:, :-1].reshape(n, 1, p, 2),
+        memory.mask[:, :-1].reshape(n, 1, p),
+        recorded[:, 1:].reshape(n, 1, 3),
+    )
+
+    def chunk(j):
+        idx = jax.lax.dynamic_slice_in_dim(order, j * size, size)
+        return jax.lax.cond(
+            j * size < needed,
+            lambda: _fit_edges(*(a[idx] for a in flat), config),
+            lambda: (jnp.zeros((size, 3), jnp.float32), jnp.zeros((size,), bool)),
+        )
+
+    pose_c, ok_c = jax.lax.map(chunk, jnp.arange(chunks))
+    fit_pose = jnp.zeros((n, 3), jnp.float32).at[order[:n]].set(pose_c.reshape(-1, 3)[:n])
+    fit_ok = jnp.zeros((n,), bool).at[order[:n]].set(ok_c.reshape(-1)[:n])
     # A weakly localizable anchor (a corridor) leaves the edge free along its axis: a fit
     # there can slide anywhere along it at full confidence.
     weak = memory.localizability.weak
-    ok = ok & (slot < memory.count[:, None]) & ~weak[:, 1:] & ~weak[:, :-1]
+    ok = fit_ok.reshape(b, k - 1) & in_use.reshape(b, k - 1) & ~weak[:, 1:] & ~weak[:, :-1]
     ok = jnp.concatenate([jnp.zeros((b, 1), bool), ok], axis=1)
-    measured = jnp.concatenate([recorded[:, :1], fit.pose.reshape(b, k - 1, 3)], axis=1)
+    measured = jnp.concatenate([recorded[:, :1], fit_pose.reshape(b, k - 1, 3)], axis=1)
     return jnp.where(ok[..., None], measured, recorded), ok
 
 
@@ -135,10 +178,14 @@ def rescale_cumdist(
     return cumdist[:, :1] + jnp.cumsum(inc, axis=1)
 
 
-def refine(memory: RouteMemory, config: TrackerConfig) -> RefinedAnchors:
-    """The anchors with every edge that could be measured from the scans (module docstring)."""
+def refine(
+    memory: RouteMemory, config: TrackerConfig, rows: jax.Array | None = None
+) -> RefinedAnchors:
+    """The anchors with every edge that could be measured from the scans (module docstring);
+    rows [B] bool (None: all): only these rows are measured, the others keep the recorded
+    geometry."""
     recorded = recorded_edges(memory.pose)
-    edge, ok = measure_edges(memory, recorded, config)
+    edge, ok = measure_edges(memory, recorded, config, rows)
     pose = rechain(memory.pose, memory.count, edge)
     cumdist = rescale_cumdist(memory.cumdist, recorded, edge, ok)
     valid = memory.valid

@@ -106,9 +106,8 @@ def test_perfect_odometry_tracks_the_true_anchor_and_authorises(perfect):
     # Every decision: W candidates x S_t seeds + scan odometry, evidence accepted, gate open;
     # the first also measures the memory's edges.
     assert (e["registrations"][1:] == TRACKING).all()
-    assert (
-        e["registrations"][0] == TRACKING + edge_refinement.registrations(MEMORY.capacity, CFG)
-    ).all()
+    edges = edge_refinement.registrations(perfect.memory.count, CFG)
+    np.testing.assert_array_equal(e["registrations"][0], TRACKING + np.asarray(edges))
     assert (e["outcome"] == TrackOutcome.BELIEF_UPDATED).all()
     assert e["belief"][..., GATE].mean() > 0.95
     assert np.isfinite(e["features"]).all()

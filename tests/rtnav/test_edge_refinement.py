@@ -185,6 +185,24 @@ def test_view_edges_follow_the_poses(stuck, refine):
     np.testing.assert_allclose(np.asarray(same.edge)[v], np.asarray(stuck.edge)[v], atol=1e-4)
 
 
+def test_chunked_measurement_matches_registering_every_slot(stuck):
+    """Gathering the edges in use and skipping the chunks past them changes no result, and a
+    row not asked for keeps its recorded edges."""
+    recorded = edge_refinement.recorded_edges(stuck.pose)
+    every = jax.jit(lambda m: edge_refinement.measure_edges(m, recorded, CFG, chunks=1))
+    some = jax.jit(lambda m, r: edge_refinement.measure_edges(m, recorded, CFG, rows=r, chunks=16))
+    want_edge, want_ok = jax.tree.map(np.asarray, every(stuck))
+    rows = np.arange(B) != 1
+    got_edge, got_ok = jax.tree.map(np.asarray, some(stuck, jnp.asarray(rows)))
+    assert want_ok[rows].any() and want_ok[1].any()  # the comparison is not vacuous
+    np.testing.assert_array_equal(got_ok[rows], want_ok[rows])
+    np.testing.assert_allclose(got_edge[rows], want_edge[rows], atol=1e-5)
+    assert not got_ok[1].any()
+    np.testing.assert_array_equal(got_edge[1], np.asarray(recorded)[1])
+    with pytest.raises(ValueError, match="chunks"):
+        edge_refinement.measure_edges(stuck, recorded, CFG, chunks=0)
+
+
 @pytest.mark.slow
 def test_the_belief_tracker_measures_the_edges_once_at_its_first_decision(stuck, refine):
     odom = odo.init_odometry(B).replace(pose=stuck.pose[np.arange(B), stuck.count - 1])
@@ -199,10 +217,11 @@ def test_the_belief_tracker_measures_the_edges_once_at_its_first_decision(stuck,
     np.testing.assert_allclose(np.asarray(s1.anchor_cumdist), np.asarray(want.cumdist), atol=1e-5)
     s2, e2 = track(s1)
     np.testing.assert_array_equal(np.asarray(s2.anchor_pose), np.asarray(s1.anchor_pose))
-    # The first decision's cost counts the edges' registrations (K - 1 edges x 2 S_t seeds) on
-    # top of tracking's W x S_t + the scan odometry's 3 (no recovery on a first decision).
+    # The first decision's cost counts the recorded edges' registrations ((count - 1) edges x 2
+    # S_t seeds) on top of tracking's W x S_t + the scan odometry's 3 (no recovery on a first
+    # decision).
     s_t = len(CFG.belief.yaw_offsets_deg)
-    edges = (MEMORY.capacity - 1) * 2 * s_t
-    assert edge_refinement.registrations(MEMORY.capacity, CFG) == edges
-    assert (np.asarray(e1.registrations) == CFG.belief.window * s_t + 3 + edges).all()
+    edges = (np.asarray(stuck.count) - 1) * 2 * s_t
+    np.testing.assert_array_equal(edge_refinement.registrations(stuck.count, CFG), edges)
+    np.testing.assert_array_equal(e1.registrations, CFG.belief.window * s_t + 3 + edges)
     assert (np.asarray(e2.registrations) < edges).all()
