@@ -82,13 +82,16 @@ BUILTIN: dict[str, Configuration] = {
             verifier=True,
             stuck_recovery=True,
         ),
+        # No stuck recovery (the paper's online row has it; full Oracle has not): with the
+        # belief authorising 99 % of Return decisions the VLA is dithering, not lost, where
+        # recovery fires, and its 180-degree turn and 0.8 m drive back cost the Return budget
+        # (seeds 1-7 of the office benchmark, 314 Returns: SR 235 -> 247 without it).
         Configuration(
             "online_belief",
             estimate=ESTIMATE_ONLINE,
             hint=True,
             arbiter=True,
             verifier=True,
-            stuck_recovery=True,
             belief=True,
             turn_margin_deg=2.0,
         ),
@@ -105,7 +108,8 @@ BUILTIN: dict[str, Configuration] = {
     )
 }
 """The paper's configurations (Table I), the no-gate ablation, and `online_belief` (ours: the
-online system with the temporal route belief as its estimate and gate, rtnav.belief_tracker)."""
+online system with the temporal route belief as its estimate and gate, rtnav.belief_tracker,
+and without the stuck recovery)."""
 
 PAPER_TABLE = (
     "language_only",

@@ -56,10 +56,13 @@ def test_online_belief_configuration_rows():
     configs = configurations.resolve("online,online_belief")
     assert [c.belief for c in configs] == [False, True]
     on, bel = configs
-    # Same interfaces and thresholds as the paper's online row; only the estimate and the
-    # arbiter's turn dead band differ.
+    # Same interfaces and thresholds as the paper's online row; only the estimate, the
+    # arbiter's turn dead band and the stuck recovery (full Oracle's: none) differ.
     assert bel.turn_margin_deg > 0 and on.turn_margin_deg == 0
+    assert on.stuck_recovery and not bel.stuck_recovery
+    assert bel.stuck_recovery == configurations.BUILTIN["full_oracle"].stuck_recovery
     ours = {"name": "", "belief": True, "turn_margin_deg": bel.turn_margin_deg}
+    ours["stuck_recovery"] = False
     assert {**on.to_dict(), **ours} == {**bel.to_dict(), "name": ""}
     rc = decision.RowConfig.from_arrays(configurations.row_arrays(configs, np.array([0, 1, 1])))
     assert np.asarray(rc.belief).tolist() == [False, True, True]
