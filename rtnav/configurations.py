@@ -85,7 +85,8 @@ BUILTIN: dict[str, Configuration] = {
         # No stuck recovery (the paper's online row has it; full Oracle has not): with the
         # belief authorising 99 % of Return decisions the VLA is dithering, not lost, where
         # recovery fires, and its 180-degree turn and 0.8 m drive back cost the Return budget
-        # (seeds 1-7 of the office benchmark, 314 Returns: SR 235 -> 247 without it).
+        # (seeds 0-7 of the office benchmark, 360 Returns: SR 272 -> 287 without it, full
+        # Oracle 291; benchmarks/results/belief_stuck_ab_cpu.json).
         Configuration(
             "online_belief",
             estimate=ESTIMATE_ONLINE,
