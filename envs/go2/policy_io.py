@@ -199,9 +199,6 @@ def save_policy(folder: str | Path, policy: Go2Policy) -> Path:
 
 def load_policy(folder: str | Path) -> Go2Policy:
     """Read a policy folder written by save_policy (CPU or any device)."""
-    import orbax.checkpoint as ocp
-    from brax.training.acme import running_statistics
-
     folder = Path(folder).absolute()
     meta_path = folder / NETWORK_JSON
     if not meta_path.is_file() or not (folder / PARAMS_DIR).is_dir():
@@ -209,14 +206,29 @@ def load_policy(folder: str | Path) -> Go2Policy:
             f"{folder} is not a Go2 policy folder (needs {NETWORK_JSON} and {PARAMS_DIR}/)"
         )
     meta = PolicyMeta.from_json(meta_path.read_text())
+    # Restored as NumPy: no device or sharding from the machine that saved it.
+    raw = restore_numpy(folder / PARAMS_DIR)
+    normalizer = normalizer_from_tree(raw["normalizer"])
+    policy = jax.tree_util.tree_map(jnp.asarray, raw["policy"])
+    _check_shapes(meta, policy)
+    return Go2Policy(meta, (normalizer, policy))
+
+
+def restore_numpy(folder: str | Path) -> dict:
+    """An orbax folder restored as nested dicts of NumPy arrays (no device metadata)."""
+    import orbax.checkpoint as ocp
+
     ckptr = ocp.PyTreeCheckpointer()
-    md = ckptr.metadata(folder / PARAMS_DIR)
+    md = ckptr.metadata(Path(folder).absolute())
     tree = md.item_metadata.tree if hasattr(md, "item_metadata") else md  # orbax < 0.12
-    # Restore as NumPy: no device or sharding from the machine that saved it.
     args = jax.tree_util.tree_map(lambda _: ocp.RestoreArgs(restore_type=np.ndarray), tree)
-    raw = ckptr.restore(folder / PARAMS_DIR, restore_args=args)
-    as_jnp = functools.partial(jax.tree_util.tree_map, lambda x: jnp.asarray(x))
-    n = raw["normalizer"]
+    return ckptr.restore(Path(folder).absolute(), restore_args=args)
+
+
+def normalizer_from_tree(n: dict):
+    """brax's RunningStatisticsState from the mapping numpy_tree wrote."""
+    from brax.training.acme import running_statistics
+
     count = n["count"]
     if "hi" in count:
         from brax.training import types as brax_types
@@ -224,15 +236,13 @@ def load_policy(folder: str | Path) -> Go2Policy:
         count = brax_types.UInt64(hi=jnp.asarray(count["hi"]), lo=jnp.asarray(count["lo"]))
     else:
         count = jnp.asarray(count["value"])
-    normalizer = running_statistics.RunningStatisticsState(
+    as_jnp = functools.partial(jax.tree_util.tree_map, jnp.asarray)
+    return running_statistics.RunningStatisticsState(
         count=count,
         mean=as_jnp(dict(n["mean"])),
         summed_variance=as_jnp(dict(n["summed_variance"])),
         std=as_jnp(dict(n["std"])),
     )
-    policy = as_jnp(raw["policy"])
-    _check_shapes(meta, policy)
-    return Go2Policy(meta, (normalizer, policy))
 
 
 def _check_shapes(meta: PolicyMeta, policy_params) -> None:

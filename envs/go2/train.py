@@ -5,8 +5,12 @@ Outputs under `out`:
                        a run stopped at any point leaves a loadable policy
   checkpoints/<step>/  full PPO parameters (normaliser, policy, value) of the last few evals
   training_curve.json  one point per evaluation (steps, reward, wall seconds, ...), device,
-                       versions, the command and the resolved configuration; rewritten at
-                       every evaluation (also written to `curve_path` when given)
+                       versions, the command and the resolved configuration, one `segments`
+                       entry per start or resume; rewritten at every evaluation (also
+                       written to `curve_path` when given)
+
+`resume=True` continues the run in `out` from its newest checkpoint, on any device: CPU time
+in several sessions and a short GPU lease add up to one run.
 
 `max_minutes` bounds the wall time including compilation: after each evaluation the run
 stops when one more training epoch would cross it, keeping the policy just saved.
@@ -23,6 +27,8 @@ import platform
 import shutil
 import sys
 import time
+import types
+import typing
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -175,10 +181,96 @@ def policy_meta(settings: TrainSettings, step: int) -> policy_io.PolicyMeta:
     )
 
 
+def latest_checkpoint(out: str | Path) -> tuple[int, Path] | None:
+    """(environment step, folder) of the newest complete checkpoint under out/checkpoints."""
+    folder = Path(out) / "checkpoints"
+    if not folder.is_dir():
+        return None
+    steps = sorted(
+        d for d in folder.iterdir() if d.is_dir() and d.name.isdigit() and any(d.iterdir())
+    )
+    return (int(steps[-1].name), steps[-1]) if steps else None
+
+
+def load_checkpoint(path: str | Path):
+    """(normaliser state, policy params, value params) of a checkpoint written by _save_full,
+    in the form brax's ppo.train takes as restore_params."""
+    raw = policy_io.restore_numpy(path)
+    as_jnp = functools.partial(jax.tree_util.tree_map, jax.numpy.asarray)
+    return (policy_io.normalizer_from_tree(raw["normalizer"]), as_jnp(raw["policy"]),
+            as_jnp(raw["value"]))  # fmt: skip
+
+
+def _comparable(settings_dict: dict) -> dict:
+    """Settings that must agree for a resumed run to be the same run (the wall-clock limit
+    and the number of checkpoints kept may change between segments)."""
+    return {k: v for k, v in settings_dict.items() if k not in ("max_minutes", "keep_checkpoints")}
+
+
+def settings_differences(saved: dict, settings: TrainSettings) -> list[str]:
+    """Dotted names of the settings that differ between a saved run and `settings`."""
+    now = json.loads(json.dumps(_comparable(dataclasses.asdict(settings)), default=_json_default))
+    return _diff(_comparable(saved), now, "")
+
+
+def _diff(a, b, prefix: str) -> list[str]:
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for k in sorted(set(a) | set(b)):
+            out += _diff(a.get(k), b.get(k), f"{prefix}{k}.")
+        return out
+    return [] if a == b else [prefix.rstrip(".")]
+
+
+def _resume_state(settings: TrainSettings, out: Path):
+    """(record, done steps, restore params) of the run in `out`; ValueError when there is
+    nothing to resume or the settings differ from the run's."""
+    curve = out / "training_curve.json"
+    found = latest_checkpoint(out)
+    if not curve.is_file() or found is None:
+        raise ValueError(f"{out} has no training_curve.json and checkpoint to resume from")
+    record = json.loads(curve.read_text())
+    differ = settings_differences(record.get("settings", {}), settings)
+    if differ:
+        raise ValueError(
+            f"--resume with settings that differ from the run in {out}: {', '.join(differ)}"
+        )
+    step, path = found
+    record["points"] = [q for q in record["points"] if q["step"] <= step]
+    return record, step, load_checkpoint(path)
+
+
+def segment_ppo_kwargs(p: PPOConfig, done: int, segment: int) -> dict:
+    """brax ppo.train arguments for a segment that starts at `done` environment steps:
+    the remaining steps, as many evaluations as keep the run's evaluation spacing, and a
+    seed of its own (seed, segment) so a resumed segment does not replay the first's draws."""
+    kwargs = dataclasses.asdict(p)
+    for k in ("policy_hidden", "value_hidden"):
+        kwargs.pop(k)
+    if segment == 0:
+        return kwargs
+    remaining = p.num_timesteps - done
+    spacing = p.num_timesteps / (p.num_evals - 1)
+    kwargs["num_timesteps"] = remaining
+    kwargs["num_evals"] = max(2, int(np.ceil(remaining / spacing)) + 1)
+    kwargs["seed"] = int(jax.random.randint(
+        jax.random.fold_in(jax.random.PRNGKey(p.seed), segment), (), 0, 2**31 - 1
+    ))  # fmt: skip
+    return kwargs
+
+
 def train(
-    settings: TrainSettings, out: str | Path, curve_path: str | Path | None = None, log=print
+    settings: TrainSettings,
+    out: str | Path,
+    curve_path: str | Path | None = None,
+    log=print,
+    resume: bool = False,
 ) -> dict:
-    """Run PPO; returns the final curve record (also on disk). See the module docstring."""
+    """Run PPO; returns the final curve record (also on disk). See the module docstring.
+
+    resume: continue the run in `out` from its newest checkpoint (normaliser, policy and
+    value parameters; the optimiser's moments start afresh, as brax's restore does), with the
+    same settings except max_minutes; the curve goes on from the checkpoint's step."""
     from brax.training.agents.ppo import networks as ppo_networks
     from brax.training.agents.ppo import train as ppo
 
@@ -186,8 +278,14 @@ def train(
     settings.ppo.validate()
     t0 = time.time()
     out = Path(out)
-    (out / "checkpoints").mkdir(parents=True, exist_ok=True)
     p = settings.ppo
+    done, restore, previous = 0, None, None
+    if resume:
+        previous, done, restore = _resume_state(settings, out)
+        if done >= p.num_timesteps:
+            log(f"{out} already trained {done:,d} of {p.num_timesteps:,d} steps; nothing to do")
+            return previous
+    (out / "checkpoints").mkdir(parents=True, exist_ok=True)
     env = Go2Joystick(settings.env)
     eval_env = Go2Joystick(settings.env)
     randomization_fn = (
@@ -202,14 +300,25 @@ def train(
         policy_obs_key="state",
         value_obs_key="privileged_state",
     )
-    record = {
-        "what": "Go2 joystick PPO training curve (rtnav.envs.go2.train)",
-        **environment_record(),
-        "settings": dataclasses.asdict(settings),
-        "points": [],
-        "finished": False,
-        "stopped_early": False,
+    environment = environment_record()
+    segment = {
+        "start_step": done,
+        **{k: environment[k] for k in ("backend", "device_kind", "device_count", "command")},
+        "utc": environment["utc"],
     }
+    if previous is None:
+        record = {
+            "what": "Go2 joystick PPO training curve (rtnav.envs.go2.train)",
+            **environment,
+            "settings": dataclasses.asdict(settings),
+            "points": [],
+            "segments": [segment],
+        }
+    else:
+        record = {**previous, "segments": [*previous.get("segments", []), segment]}
+        record["settings"] = dataclasses.asdict(settings)
+    record.update(finished=False, stopped_early=False)
+    wall_before = record["points"][-1]["wall_s"] if record["points"] else 0.0
     curve_files = [out / "training_curve.json"] + ([Path(curve_path)] if curve_path else [])
 
     def flush():
@@ -221,6 +330,7 @@ def train(
 
     def policy_params_fn(step, make_policy, params):
         del make_policy
+        step = step + done
         normalizer, policy_params, value_params = params
         exported = policy_io.Go2Policy(
             policy_meta(settings, step), (policy_io.select_normalizer(normalizer), policy_params)
@@ -230,6 +340,7 @@ def train(
         record["latest_policy_step"] = int(step)
 
     def progress_fn(step, metrics):
+        step = step + done
         now = time.time()
         if step > last["step"]:
             last["epoch_s"] = now - last["t"]
@@ -237,14 +348,15 @@ def train(
         m = _scalar_metrics(metrics)
         point = {
             "step": int(step),
-            "wall_s": round(now - t0, 2),
+            "wall_s": round(wall_before + now - t0, 2),  # summed over the run's segments
             "reward": m.get("eval/episode_reward"),
             "reward_std": m.get("eval/episode_reward_std"),
             "episode_length": m.get("eval/avg_episode_length"),
             "train_sps": m.get("training/sps"),
             "metrics": m,
         }
-        record["points"].append(point)
+        if not (record["points"] and record["points"][-1]["step"] == point["step"]):
+            record["points"].append(point)  # a resumed segment re-evaluates its start: once
         flush()
         reward = point["reward"] if point["reward"] is not None else float("nan")
         log(
@@ -253,12 +365,13 @@ def train(
             + (f"  sps {point['train_sps']:,.0f}" if point["train_sps"] else "")
         )
         budget = settings.max_minutes * 60.0
-        if step > 0 and (now - t0) + last["epoch_s"] > budget and step < p.num_timesteps:
+        if step > done and (now - t0) + last["epoch_s"] > budget and step < p.num_timesteps:
             raise _TimeUp
 
-    kwargs = dataclasses.asdict(p)
-    for k in ("policy_hidden", "value_hidden"):
-        kwargs.pop(k)
+    kwargs = segment_ppo_kwargs(p, done, len(record["segments"]) - 1)
+    if restore is not None:
+        kwargs.update(restore_params=restore, restore_value_fn=True)
+        log(f"resuming {out} at step {done:,d} (segment {len(record['segments'])})")
     try:
         ppo.train(
             environment=env,
@@ -275,7 +388,7 @@ def train(
         record["stopped_early"] = True
         log(f"time limit {settings.max_minutes} min: stopped, latest policy kept")
     record["finished"] = True
-    record["total_wall_s"] = round(time.time() - t0, 2)
+    record["total_wall_s"] = round(wall_before + time.time() - t0, 2)
     flush()
     return record
 
@@ -297,6 +410,37 @@ def _save_full(folder: Path, step: int, params, keep: int) -> None:
     steps = sorted(d for d in folder.iterdir() if d.is_dir() and d.name.isdigit())
     for old in steps[:-keep]:
         shutil.rmtree(old)
+
+
+def settings_from_dict(raw: dict) -> TrainSettings:
+    """TrainSettings from its dataclasses.asdict form (a run's training_curve.json)."""
+    return _build(TrainSettings, raw)
+
+
+def _build(cls, raw):
+    hints = typing.get_type_hints(cls)
+    values = {}
+    for f in dataclasses.fields(cls):
+        if f.name in raw:
+            values[f.name] = _value(hints[f.name], raw[f.name])
+    return cls(**values)
+
+
+def _value(hint, raw):
+    if raw is None:
+        return None
+    union = typing.get_origin(hint) in (typing.Union, types.UnionType)
+    options = typing.get_args(hint) if union else (hint,)
+    for option in options:
+        if dataclasses.is_dataclass(option):
+            return _build(option, raw)
+    if any(typing.get_origin(o) is tuple for o in options):
+        return _tuples(raw)
+    return raw
+
+
+def _tuples(raw):
+    return tuple(_tuples(x) for x in raw) if isinstance(raw, list) else raw
 
 
 def settings_from(

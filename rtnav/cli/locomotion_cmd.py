@@ -6,6 +6,7 @@ Training on one H100 (about 8 minutes including compilation; see envs/go2/README
         --export envs/go2/policy
 
 CPU smoke run of the whole pipeline: `rtnav locomotion train --out /tmp/go2 --preset toy`.
+`--resume` continues a run from its newest checkpoint, on whichever device is at hand.
 """
 
 from __future__ import annotations
@@ -65,9 +66,18 @@ def train_command(
     randomize: bool = typer.Option(True, help="domain randomisation (friction, mass, CoM)"),
     curve: Path = typer.Option(None, help="also write the training curve JSON here"),
     export: Path = typer.Option(None, help="copy the final policy folder here"),
+    resume: bool = typer.Option(
+        False,
+        help="continue the run in --out from its newest checkpoint with its saved settings "
+        "(only --max-minutes may change); any device",
+    ),
 ) -> None:
     from rtnav.envs.go2 import train as go2_train
 
+    if resume:
+        settings = _resume_settings(go2_train, out, max_minutes, locals())
+        _train_and_export(go2_train, settings, out, curve, export, resume=True)
+        return
     try:
         settings = go2_train.settings_from(
             preset,
@@ -90,6 +100,47 @@ def train_command(
         settings.ppo.validate()
     except (ValueError, TypeError) as err:
         fail(str(err))
+    if (out / "checkpoints").is_dir() and any((out / "checkpoints").iterdir()):
+        fail(f"{out} already holds a training run: pass --resume to continue it, or another --out")
+    _train_and_export(go2_train, settings, out, curve, export, resume=False)
+
+
+# Options that shape the run; with --resume they come from the run's saved settings.
+_RUN_OPTIONS = (
+    "num_timesteps", "num_envs", "num_evals", "num_eval_envs", "episode_length",
+    "unroll_length", "batch_size", "num_minibatches", "num_updates_per_batch",
+    "learning_rate", "entropy_cost", "discounting", "seed",
+)  # fmt: skip
+
+
+def _resume_settings(go2_train, out: Path, max_minutes, given: dict):
+    curve = out / "training_curve.json"
+    if not curve.is_file():
+        fail(f"--resume: {curve} not found (start the run without --resume)")
+    try:
+        saved = json.loads(curve.read_text())["settings"]
+        settings = go2_train.settings_from_dict(saved)
+    except (ValueError, KeyError, TypeError) as err:
+        fail(f"--resume: {curve} is not a readable training curve ({err})")
+    changed = [
+        k for k in _RUN_OPTIONS
+        if given.get(k) is not None and given[k] != getattr(settings.ppo, k)
+    ]  # fmt: skip
+    if given.get("preset") not in (None, "h100") or changed:
+        fail(
+            "--resume keeps the run's settings; drop "
+            + ", ".join(f"--{k.replace('_', '-')}" for k in changed or ["preset"])
+        )
+    if go2_train.latest_checkpoint(out) is None:
+        fail(f"--resume: {out}/checkpoints holds no checkpoint yet")
+    if max_minutes is not None:
+        import dataclasses
+
+        settings = dataclasses.replace(settings, max_minutes=max_minutes)
+    return settings
+
+
+def _train_and_export(go2_train, settings, out: Path, curve, export, resume: bool) -> None:
     import jax
 
     _say(
@@ -97,7 +148,10 @@ def train_command(
         f"{settings.ppo.num_timesteps:,d} steps, {settings.ppo.num_envs} envs, "
         f"limit {settings.max_minutes} min -> {out}"
     )
-    record = go2_train.train(settings, out, curve_path=curve, log=_say)
+    try:
+        record = go2_train.train(settings, out, curve_path=curve, log=_say, resume=resume)
+    except ValueError as err:
+        fail(str(err))
     policy = out / "policy"
     if export is not None:
         if export.exists():
