@@ -14,6 +14,7 @@ from rtnav.policies.oracle_expert import OracleExpert
 from rtnav.reason_codes import family_of, name_of
 from rtnav.runner import RunnerConfig, run_batch
 from rtnav.settings import EvalSettings, make_engine
+from tests.rtnav.table_digest import check_pin
 
 CONFIGS = configurations.resolve("full_oracle,online,online_belief")
 
@@ -23,6 +24,12 @@ def tables():
     engine = make_engine(EvalSettings(), OracleExpert(), RunnerConfig(batch_episodes=2))
     episodes, scenes = episode_pool("office", 2, seed=3)
     return run_batch(engine, episodes, scenes, CONFIGS, 0)
+
+
+@pytest.mark.slow
+def test_belief_run_is_pinned(tables):
+    eps, steps = tables
+    check_pin("belief_office_seed3", {"episodes": eps, "steps": steps})
 
 
 @pytest.mark.slow

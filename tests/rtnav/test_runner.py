@@ -12,6 +12,7 @@ from rtnav.policies.oracle_expert import OracleExpert
 from rtnav.results import RunDir, read_tables
 from rtnav.runner import Engine, RunnerConfig, run, run_batch
 from rtnav.settings import EvalSettings, make_engine
+from tests.rtnav.table_digest import check_pin
 
 PER_BATCH = 2
 CONFIGS = configurations.resolve("language_only,full_oracle,online")
@@ -50,6 +51,13 @@ def test_oracle_expert_completes_round_trips(full_run):
     ok = eps["return_success"]
     assert np.all(eps["return_distance"][ok] <= 3.0)
     assert np.all(eps["return_end_reason"][ok] == 1)
+
+
+def test_seeded_run_is_pinned(full_run):
+    # The same seeded run gives the same tables, release to release, unless a change of
+    # behaviour is meant (then the pin is rewritten with it, see table_digest).
+    eps, steps = _tables(full_run)
+    check_pin("runner_office_seed3", {"episodes": eps, "steps": steps})
 
 
 def test_outbound_is_shared_by_every_configuration(full_run):
