@@ -124,14 +124,11 @@ class Go2Joystick(Env):
         qpos = qpos.at[0:2].add(jax.random.uniform(k_xy, (2,), minval=-c.init_xy, maxval=c.init_xy))
         heading = jax.random.uniform(k_yaw, (), minval=-math.pi, maxval=math.pi)
         qpos = qpos.at[3:7].set(jnp.array([jnp.cos(heading / 2), 0.0, 0.0, jnp.sin(heading / 2)]))
-        qvel = jnp.zeros(self.sys.nv, jnp.float32)
+        qvel = jnp.zeros(self.mj_model.nv, jnp.float32)
         qvel = qvel.at[0:6].set(
             jax.random.uniform(k_vel, (6,), minval=-c.init_vel, maxval=c.init_vel)
         )
-        data = mjx.make_data(self.sys)
-        data = data.replace(qpos=qpos, qvel=qvel, ctrl=self.home)
-        # Kinematics suffice for the first observation (mjx.step runs the full forward pass).
-        data = mjx.kinematics(self.sys, data)
+        data = self._initial_data(qpos, qvel)
         info = {
             "rng": rng,
             "command": sample_command(k_cmd, c.commands),
@@ -149,11 +146,7 @@ class Go2Joystick(Env):
         c = self.config
         info = state.info
         targets = self.home + c.action_scale * action
-
-        def substep(d, _):
-            return mjx.step(self.sys, d.replace(ctrl=targets)), None
-
-        data, _ = jax.lax.scan(substep, state.pipeline_state, None, length=self.n_substeps)
+        data = self._physics(state.pipeline_state, targets)
 
         contact = self._contact(data)
         contact_filt = contact | info["last_contact"]
@@ -196,6 +189,25 @@ class Go2Joystick(Env):
             metrics=metrics,
             info=new_info,
         )
+
+    # The two physics hooks; a subclass swaps the backend (mujoco_task.Go2JoystickMuJoCo) and
+    # keeps everything else: commands, observation, rewards, termination.
+
+    def _initial_data(self, qpos: jax.Array, qvel: jax.Array) -> mjx.Data:
+        """The state an episode starts from: qpos [19], qvel [18], home targets; kinematics
+        only (the first observation needs the feet, not forces)."""
+        data = mjx.make_data(self.sys)
+        data = data.replace(qpos=qpos, qvel=qvel, ctrl=self.home)
+        return mjx.kinematics(self.sys, data)
+
+    def _physics(self, data: mjx.Data, targets: jax.Array) -> mjx.Data:
+        """n_substeps physics steps holding the joint targets [12] (rad)."""
+
+        def substep(d, _):
+            return mjx.step(self.sys, d.replace(ctrl=targets)), None
+
+        data, _ = jax.lax.scan(substep, data, None, length=self.n_substeps)
+        return data
 
     def _contact(self, data: mjx.Data) -> jax.Array:
         """[4] bool: foot centre within the foot radius + CONTACT_MARGIN of the floor."""

@@ -1,4 +1,9 @@
-"""Train the Go2 velocity policy with brax PPO on the MJX joystick task.
+"""Train the Go2 velocity policy with brax PPO on the joystick task, on MJX or MuJoCo C.
+
+`TrainSettings.physics` picks the physics of the same task: "mjx" (joystick.Go2Joystick, for
+accelerators) or "mujoco" (mujoco_task.Go2JoystickMuJoCo: MuJoCo C on host threads, for CPUs).
+Both give the same observation, action scale and control period, so a policy trained on
+either loads through policy_io and runs in the MJX body.
 
 Outputs under `out`:
   policy/              the latest policy (policy_io format), replaced at every evaluation, so
@@ -10,11 +15,13 @@ Outputs under `out`:
                        written to `curve_path` when given)
 
 `resume=True` continues the run in `out` from its newest checkpoint, on any device: CPU time
-in several sessions and a short GPU lease add up to one run.
+in several sessions and a short GPU lease add up to one run. The physics route is one of the
+run's settings: a resumed run keeps it (a run saved before the setting existed was "mjx").
 
 `max_minutes` bounds the wall time including compilation: after each evaluation the run
 stops when one more training epoch would cross it, keeping the policy just saved.
-Hyperparameters follow MuJoCo Playground's Go1 joystick PPO settings, sized for one H100.
+Hyperparameters follow MuJoCo Playground's Go1 joystick PPO settings, sized for one H100
+(preset "h100"); preset "cpu" sizes the run for two CPU cores on MuJoCo C.
 """
 
 from __future__ import annotations
@@ -38,9 +45,11 @@ import jax
 import numpy as np
 
 from rtnav.envs.go2 import brax_compat, policy_io
+from rtnav.envs.go2.commands import CommandConfig
 from rtnav.envs.go2.joystick import Go2Joystick, JoystickConfig
 from rtnav.envs.go2.randomize import RandomizationConfig, domain_randomizer
 
+PHYSICS = ("mjx", "mujoco")
 PACKAGES = (
     "jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "flax", "optax", "orbax-checkpoint", "numpy",
 )  # fmt: skip
@@ -91,6 +100,17 @@ class PPOConfig:
             raise ValueError("num_evals must be >= 2 (checkpoints are written at evaluations)")
 
 
+# NaVILA's commands most of the time (forward 0.5 m/s, turns +-pi/6 rad/s, stop, switching
+# every 0.5-4 s) and narrower ranges around them otherwise: fewer behaviours to learn in the
+# few environment steps two CPU cores give. The MJX default task keeps CommandConfig().
+CPU_COMMANDS = CommandConfig(
+    vx_range=(-0.2, 0.8),
+    vy_range=(-0.2, 0.2),
+    wz_range=(-0.8, 0.8),
+    keep_prob=(0.9, 0.2, 0.5),
+    navila_prob=0.7,
+)
+
 PRESETS: dict[str, dict[str, Any]] = {
     "h100": {},
     # A CPU smoke run: every stage of the pipeline, in about a minute on two cores.
@@ -107,6 +127,25 @@ PRESETS: dict[str, dict[str, Any]] = {
         policy_hidden=(32, 32),
         value_hidden=(32, 32),
     ),
+    # Two CPU cores on MuJoCo C (physics "mujoco"), about two hours: 256 environments, the
+    # h100 minibatch shape (256 unrolls of 20 steps) and policy network, a smaller critic.
+    # num_timesteps is sized from the measured training speed (envs/go2/README.md) so the
+    # run ends near --max-minutes 110; one evaluation (and checkpoint) per 1M steps.
+    "cpu": dict(
+        num_timesteps=25_000_000,
+        num_envs=256,
+        num_evals=26,
+        num_eval_envs=32,
+        num_minibatches=8,
+        value_hidden=(256, 256, 256),
+    ),
+}
+
+
+# Task-side settings of a preset (TrainSettings fields other than ppo; `commands` replaces
+# JoystickConfig.commands); a preset missing here keeps TrainSettings' defaults.
+PRESET_TASK: dict[str, dict[str, Any]] = {
+    "cpu": {"physics": "mujoco", "commands": CPU_COMMANDS},
 }
 
 
@@ -117,6 +156,24 @@ class TrainSettings:
     randomization: RandomizationConfig | None = field(default_factory=RandomizationConfig)
     max_minutes: float = 8.0  # wall-clock limit including compilation
     keep_checkpoints: int = 3
+    physics: str = "mjx"  # one of PHYSICS
+    physics_threads: int = 0  # MuJoCo C threads, 0: all cores (machine-side, may change)
+
+    def validate(self) -> None:
+        if self.physics not in PHYSICS:
+            raise ValueError(f"unknown physics {self.physics!r}; choose from {list(PHYSICS)}")
+        if self.physics_threads < 0:
+            raise ValueError("physics_threads must be >= 0 (0: all cores)")
+        self.ppo.validate()
+
+
+def make_env(settings: TrainSettings) -> Go2Joystick:
+    """The task on the settings' physics: Go2Joystick (MJX) or Go2JoystickMuJoCo."""
+    if settings.physics == "mujoco":
+        from rtnav.envs.go2.mujoco_task import Go2JoystickMuJoCo
+
+        return Go2JoystickMuJoCo(settings.env, threads=settings.physics_threads or None)
+    return Go2Joystick(settings.env)
 
 
 class _TimeUp(Exception):
@@ -201,10 +258,15 @@ def load_checkpoint(path: str | Path):
             as_jnp(raw["value"]))  # fmt: skip
 
 
+_MAY_CHANGE = ("max_minutes", "keep_checkpoints", "physics_threads")
+
+
 def _comparable(settings_dict: dict) -> dict:
-    """Settings that must agree for a resumed run to be the same run (the wall-clock limit
-    and the number of checkpoints kept may change between segments)."""
-    return {k: v for k, v in settings_dict.items() if k not in ("max_minutes", "keep_checkpoints")}
+    """Settings that must agree for a resumed run to be the same run (the wall-clock limit,
+    the number of checkpoints kept and the physics threads may change between segments).
+    A run saved before `physics` was a setting ran on MJX."""
+    out = {"physics": "mjx", **settings_dict}
+    return {k: v for k, v in out.items() if k not in _MAY_CHANGE}
 
 
 def settings_differences(saved: dict, settings: TrainSettings) -> list[str]:
@@ -275,7 +337,7 @@ def train(
     from brax.training.agents.ppo import train as ppo
 
     brax_compat.install()
-    settings.ppo.validate()
+    settings.validate()
     t0 = time.time()
     out = Path(out)
     p = settings.ppo
@@ -286,8 +348,8 @@ def train(
             log(f"{out} already trained {done:,d} of {p.num_timesteps:,d} steps; nothing to do")
             return previous
     (out / "checkpoints").mkdir(parents=True, exist_ok=True)
-    env = Go2Joystick(settings.env)
-    eval_env = Go2Joystick(settings.env)
+    env = make_env(settings)
+    eval_env = make_env(settings)
     randomization_fn = (
         domain_randomizer(env.mj_model, settings.randomization)
         if settings.randomization is not None
@@ -304,6 +366,8 @@ def train(
     segment = {
         "start_step": done,
         **{k: environment[k] for k in ("backend", "device_kind", "device_count", "command")},
+        "physics": settings.physics,
+        **_physics_record(env),
         "utc": environment["utc"],
     }
     if previous is None:
@@ -393,6 +457,16 @@ def train(
     return record
 
 
+def _physics_record(env: Go2Joystick) -> dict:
+    """For the MuJoCo C route: its threads and its host physics speed on this machine now
+    (a few seconds of random actions, before training starts)."""
+    if not hasattr(env, "host"):
+        return {}
+    from rtnav.envs.go2.mujoco_task import physics_speed
+
+    return {"physics_threads": env.host.threads, "physics_speed": physics_speed(env)}
+
+
 def _save_full(folder: Path, step: int, params, keep: int) -> None:
     """Full (normaliser, policy, value) parameters as NumPy in an orbax folder per step."""
     import orbax.checkpoint as ocp
@@ -444,17 +518,29 @@ def _tuples(raw):
 
 
 def settings_from(
-    preset: str = "h100", max_minutes: float | None = None, randomize: bool = True, **ppo_overrides
+    preset: str = "h100",
+    max_minutes: float | None = None,
+    randomize: bool = True,
+    physics: str | None = None,
+    physics_threads: int | None = None,
+    **ppo_overrides,
 ) -> TrainSettings:
-    """Settings of a preset with explicit PPO overrides (None values are ignored)."""
+    """Settings of a preset with explicit overrides (None values are ignored; physics None
+    is the preset's: "mujoco" for "cpu", else "mjx")."""
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose from {sorted(PRESETS)}")
     values = {**PRESETS[preset], **{k: v for k, v in ppo_overrides.items() if v is not None}}
     ppo_cfg = PPOConfig(**values)
     base = TrainSettings()
+    task = PRESET_TASK.get(preset, {})
+    env = base.env
+    if "commands" in task:
+        env = dataclasses.replace(env, commands=task["commands"])
     return TrainSettings(
         ppo=ppo_cfg,
-        env=base.env,
+        env=env,
         randomization=base.randomization if randomize else None,
         max_minutes=base.max_minutes if max_minutes is None else max_minutes,
+        physics=physics or task.get("physics", base.physics),
+        physics_threads=base.physics_threads if physics_threads is None else physics_threads,
     )

@@ -1,12 +1,19 @@
-"""`rtnav locomotion ...`: train the Go2 velocity policy (brax PPO on MJX) and evaluate it.
+"""`rtnav locomotion ...`: train the Go2 velocity policy (brax PPO on MJX or MuJoCo C) and
+evaluate it.
 
 Training on one H100 (about 8 minutes including compilation; see envs/go2/README.md):
 
     rtnav locomotion train --out runs/go2 --curve benchmarks/results/go2_training.json \\
         --export envs/go2/policy
 
+On two CPU cores (MuJoCo C physics, about two hours):
+
+    rtnav locomotion train --preset cpu --out runs/go2_cpu --max-minutes 110 \\
+        --curve benchmarks/results/go2_training_cpu.json
+
 CPU smoke run of the whole pipeline: `rtnav locomotion train --out /tmp/go2 --preset toy`.
-`--resume` continues a run from its newest checkpoint, on whichever device is at hand.
+`--resume` continues a run from its newest checkpoint, on whichever device is at hand, with
+the run's physics.
 """
 
 from __future__ import annotations
@@ -20,14 +27,17 @@ import typer
 from rtnav.cli.errors import fail
 
 app = typer.Typer(
-    help="Go2 locomotion: train the velocity-tracking policy (brax PPO on MJX), evaluate it.",
+    help="Go2 locomotion: train the velocity-tracking policy (brax PPO on MJX or MuJoCo C), "
+    "evaluate it.",
     no_args_is_help=True,
 )
 
 TRAIN_HELP = """Train with brax PPO; --out gets policy/ (latest policy, replaced at every
 evaluation), checkpoints/ and training_curve.json (also copied to --curve). Stops by itself
 before --max-minutes of wall time. --export copies the final policy folder (e.g. to
-envs/go2/policy, the bundled location)."""
+envs/go2/policy, the bundled location). --physics picks the simulator of the same task: mjx
+(accelerators; default) or mujoco (MuJoCo C on CPU threads; the default of --preset cpu, sized
+for two cores and about two hours). Either route's policy runs in the MJX body."""
 
 CALIBRATE_HELP = """Fit the kinematic body's lag, gain and offset noise to the Go2's velocity
 response under random NaVILA command sequences (flat floor, the trained policy); writes the
@@ -48,15 +58,31 @@ def _say(msg: str) -> None:
 @app.command("train", help=_one_line(TRAIN_HELP))
 def train_command(
     out: Path = typer.Option(..., help="run directory"),
-    preset: str = typer.Option("h100", help="h100 (defaults for one H100) or toy (CPU smoke)"),
-    num_timesteps: int = typer.Option(None, help="environment steps at most (h100: 100M)"),
-    num_envs: int = typer.Option(None, help="parallel environments (h100: 8192)"),
-    num_evals: int = typer.Option(None, help="evaluations = checkpoints (h100: 16)"),
-    num_eval_envs: int = typer.Option(None, help="environments per evaluation (h100: 128)"),
+    preset: str = typer.Option(
+        "h100",
+        help="h100 (defaults for one H100), cpu (two CPU cores, MuJoCo C, NaVILA-weighted "
+        "commands, about two hours) or toy (CPU smoke)",
+    ),
+    physics: str = typer.Option(
+        None,
+        help="mjx or mujoco (MuJoCo C on CPU threads); default: mujoco for --preset cpu, "
+        "else mjx. With --resume: the run's own (a different one is refused)",
+    ),
+    physics_threads: int = typer.Option(
+        None, help="MuJoCo C threads (default 0: all cores); may change on --resume"
+    ),
+    num_timesteps: int = typer.Option(
+        None, help="environment steps at most (h100: 100M, cpu: 25M)"
+    ),
+    num_envs: int = typer.Option(None, help="parallel environments (h100: 8192, cpu: 256)"),
+    num_evals: int = typer.Option(None, help="evaluations = checkpoints (h100: 16, cpu: 26)"),
+    num_eval_envs: int = typer.Option(
+        None, help="environments per evaluation (h100: 128, cpu: 32)"
+    ),
     episode_length: int = typer.Option(None, help="control steps per episode (h100: 1000)"),
     unroll_length: int = typer.Option(None, help="PPO unroll length (h100: 20)"),
     batch_size: int = typer.Option(None, help="PPO minibatch size in unrolls (h100: 256)"),
-    num_minibatches: int = typer.Option(None, help="(h100: 32)"),
+    num_minibatches: int = typer.Option(None, help="(h100: 32, cpu: 8)"),
     num_updates_per_batch: int = typer.Option(None, help="(h100: 4)"),
     learning_rate: float = typer.Option(None, help="(h100: 3e-4)"),
     entropy_cost: float = typer.Option(None, help="(h100: 1e-2)"),
@@ -69,7 +95,7 @@ def train_command(
     resume: bool = typer.Option(
         False,
         help="continue the run in --out from its newest checkpoint with its saved settings "
-        "(only --max-minutes may change); any device",
+        "and physics (only --max-minutes and --physics-threads may change); any device",
     ),
 ) -> None:
     from rtnav.envs.go2 import train as go2_train
@@ -83,6 +109,8 @@ def train_command(
             preset,
             max_minutes=max_minutes,
             randomize=randomize,
+            physics=physics,
+            physics_threads=physics_threads,
             num_timesteps=num_timesteps,
             num_envs=num_envs,
             num_evals=num_evals,
@@ -97,7 +125,7 @@ def train_command(
             discounting=discounting,
             seed=seed,
         )
-        settings.ppo.validate()
+        settings.validate()
     except (ValueError, TypeError) as err:
         fail(str(err))
     if (out / "checkpoints").is_dir() and any((out / "checkpoints").iterdir()):
@@ -126,6 +154,11 @@ def _resume_settings(go2_train, out: Path, max_minutes, given: dict):
         k for k in _RUN_OPTIONS
         if given.get(k) is not None and given[k] != getattr(settings.ppo, k)
     ]  # fmt: skip
+    if given.get("physics") is not None and given["physics"] != settings.physics:
+        fail(
+            f"--resume: the run in {out} trains on --physics {settings.physics}, not "
+            f"{given['physics']}; drop --physics or start another --out"
+        )
     if given.get("preset") not in (None, "h100") or changed:
         fail(
             "--resume keeps the run's settings; drop "
@@ -133,10 +166,12 @@ def _resume_settings(go2_train, out: Path, max_minutes, given: dict):
         )
     if go2_train.latest_checkpoint(out) is None:
         fail(f"--resume: {out}/checkpoints holds no checkpoint yet")
-    if max_minutes is not None:
-        import dataclasses
+    import dataclasses
 
+    if max_minutes is not None:
         settings = dataclasses.replace(settings, max_minutes=max_minutes)
+    if given.get("physics_threads") is not None:
+        settings = dataclasses.replace(settings, physics_threads=given["physics_threads"])
     return settings
 
 
@@ -144,9 +179,9 @@ def _train_and_export(go2_train, settings, out: Path, curve, export, resume: boo
     import jax
 
     _say(
-        f"training on {jax.devices()[0].device_kind} ({jax.default_backend()}): "
-        f"{settings.ppo.num_timesteps:,d} steps, {settings.ppo.num_envs} envs, "
-        f"limit {settings.max_minutes} min -> {out}"
+        f"training on {jax.devices()[0].device_kind} ({jax.default_backend()}), physics "
+        f"{settings.physics}: {settings.ppo.num_timesteps:,d} steps, {settings.ppo.num_envs} "
+        f"envs, limit {settings.max_minutes} min -> {out}"
     )
     try:
         record = go2_train.train(settings, out, curve_path=curve, log=_say, resume=resume)

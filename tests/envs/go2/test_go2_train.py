@@ -1,8 +1,10 @@
 """The PPO trainer end to end at toy size on the CPU: it stops at its time limit after an
-evaluation, leaving a loadable policy and the training curve."""
+evaluation, leaving a loadable policy and the training curve; on either physics route, which
+is a setting of the run that a resume keeps."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import jax
@@ -10,7 +12,9 @@ import numpy as np
 import pytest
 
 from rtnav.envs.go2 import policy_io
-from rtnav.envs.go2.train import settings_from, train
+from rtnav.envs.go2.commands import CommandConfig
+from rtnav.envs.go2.joystick import JoystickConfig
+from rtnav.envs.go2.train import settings_differences, settings_from, settings_from_dict, train
 
 
 @pytest.mark.slow
@@ -40,3 +44,70 @@ def test_bad_sizes_are_refused_before_training():
         settings_from("h100", num_timesteps=1000).ppo.validate()
     with pytest.raises(ValueError, match="unknown preset"):
         settings_from("a100")
+
+
+def test_physics_is_a_run_setting_that_resume_keeps():
+    mjx_run = settings_from("toy")
+    c_run = settings_from("toy", physics="mujoco", physics_threads=1)
+    assert mjx_run.physics == "mjx" and c_run.physics == "mujoco"
+    saved = json.loads(json.dumps(dataclasses.asdict(c_run)))
+    assert settings_from_dict(saved) == c_run
+    assert settings_differences(saved, c_run) == []
+    assert settings_differences(saved, mjx_run) == ["physics"]
+    # The threads are the machine's business: a resumed run may use others.
+    assert settings_differences(saved, dataclasses.replace(c_run, physics_threads=0)) == []
+    # A curve written before physics was a setting is an MJX run.
+    old = json.loads(json.dumps(dataclasses.asdict(mjx_run)))
+    del old["physics"], old["physics_threads"]
+    assert settings_differences(old, mjx_run) == []
+    assert settings_differences(old, c_run) == ["physics"]
+    with pytest.raises(ValueError, match="unknown physics"):
+        settings_from("toy", physics="bullet").validate()
+
+
+def test_cpu_preset_trains_on_mujoco_with_navila_weighted_commands():
+    s = settings_from("cpu")
+    s.validate()
+    assert s.physics == "mujoco" and s.ppo.num_envs <= 512
+    assert s.env.commands.navila_prob > CommandConfig().navila_prob
+    assert settings_from("cpu", physics="mjx").physics == "mjx"
+    # The MJX default task is unchanged.
+    assert settings_from("h100").env == JoystickConfig() and settings_from("h100").physics == "mjx"
+
+
+def test_resume_refuses_another_physics(tmp_path):
+    from typer.testing import CliRunner
+
+    from rtnav.cli.locomotion_cmd import app
+
+    run = tmp_path / "run"
+    run.mkdir()
+    settings = settings_from("toy", physics="mujoco")
+    record = {"settings": dataclasses.asdict(settings), "points": []}
+    (run / "training_curve.json").write_text(json.dumps(record))
+    result = CliRunner().invoke(app, ["train", "--out", str(run), "--resume", "--physics", "mjx"])
+    assert result.exit_code == 2
+    assert "--physics mujoco" in result.output
+
+
+@pytest.mark.slow
+def test_toy_training_on_mujoco_c_resumes_with_its_physics(tmp_path):
+    """brax's PPO drives the MuJoCo C task unchanged; the curve records the route, a resume
+    continues it, and the policy has the MJX task's observation and action layout."""
+    run = tmp_path / "run"
+    settings = settings_from(
+        "toy", physics="mujoco", max_minutes=1e-3, num_timesteps=4000, num_evals=3
+    )
+    first = train(settings, run, log=lambda m: None)
+    assert first["stopped_early"] and first["settings"]["physics"] == "mujoco"
+    assert first["segments"][0]["physics"] == "mujoco"
+    resumed = train(dataclasses.replace(settings, max_minutes=10.0), run, log=lambda m: None,
+                    resume=True)  # fmt: skip
+    steps = [p["step"] for p in resumed["points"]]
+    assert steps[-1] >= 4000 and len(resumed["segments"]) == 2
+    policy = policy_io.load_policy(run / "policy")
+    assert policy.meta.obs_size == 45 and policy.meta.action_size == 12
+    assert policy.meta.ctrl_dt == settings.env.ctrl_dt
+    assert policy.meta.action_scale == settings.env.action_scale
+    action = jax.jit(policy.apply_fn())(policy.params, np.zeros((2, 45), np.float32))
+    assert action.shape == (2, 12)
