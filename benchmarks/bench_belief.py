@@ -12,8 +12,8 @@ Returns, each run's figures under `per_run`.) From the run's tables, per configu
   replacement (the estimated bearing's class) in the true directional class of the estimated
   target's true bearing (the paper's post-hoc check, `true_bearing`), and, stricter, of the
   target by true progress (`true_target_bearing`: a wrong anchor index counts against the
-  override); also the check on the executed `kind` as rtnav.report prints it (stuck recovery
-  or the verifier may replace an override after it);
+  override); also the check on the executed `kind` as rtnav.evaluation.table1 prints it (stuck
+  recovery or the verifier may replace an override after it);
 - anchor-index error: estimated target minus the target by true progress (median of |err|,
   share of 0); bearing error: |estimated - true bearing| to the target where the index is
   right and the target is beyond the arbiter's 0.35 m (median, 90th percentile, degrees);
@@ -23,7 +23,7 @@ Then the per-decision cost on this machine: the paper-style tracker's and the be
 tracker's jitted decision on the same synthetic batch (paper defaults: K = 64 anchors of 512
 points, 16 ICP iterations), median wall time of `--reps` calls after a warm-up, and the
 registrations (candidate x seed) each costs; and, once per Return, the belief's measurement of
-the memory's edges (rtnav.edge_refinement) on that batch.
+the memory's edges (rtnav.tracking.edge_refinement) on that batch.
 Results: benchmarks/results/belief_<backend>.json.
 """
 
@@ -48,7 +48,7 @@ TARGETS = {
 
 
 def _tables(root: Path) -> tuple[dict, dict]:
-    from rtnav.results import read_tables
+    from rtnav.evaluation.results import read_tables
 
     batches = sorted(int(p.stem.split("-")[1]) for p in (root / "episodes").glob("*.parquet"))
     if not batches:
@@ -58,7 +58,7 @@ def _tables(root: Path) -> tuple[dict, dict]:
 
 def decision_figures(steps: dict, name: str) -> dict:
     """Per-configuration figures of the decision table's Return rows."""
-    from rtnav.action_arbiter import DEFAULT_ARBITER, override_agrees
+    from rtnav.interfaces.arbiter import DEFAULT_ARBITER, override_agrees
     from rtnav.policies.actions import bearing_class
     from rtnav.reason_codes import Reason
 
@@ -141,8 +141,8 @@ def pooled(tables: list[tuple[dict, dict]]) -> tuple[dict, dict]:
 def run_figures(episodes: dict, steps: dict) -> dict:
     """Table I rows and decision figures of every configuration in a run's tables (or in
     several runs' tables `pooled`: every run's Returns counted once, pairs within each run)."""
-    from rtnav import metrics
-    from rtnav.report import table_one
+    from rtnav.evaluation import metrics
+    from rtnav.evaluation.table1 import table_one
 
     names = list(dict.fromkeys(episodes["configuration"].tolist()))
     rows = {r["configuration"]: r for r in table_one(episodes, names)}
@@ -208,8 +208,8 @@ def _synthetic(batch: int, seed: int, anchors: tuple[int, int] = OFFICE_ANCHORS)
     jittered)."""
     import jax.numpy as jnp
 
-    from rtnav import odometry
-    from rtnav import route_memory as rm
+    from rtnav.memory import odometry
+    from rtnav.memory import route_memory as rm
 
     rng = np.random.default_rng(seed)
     cfg = rm.MemoryConfig()
@@ -245,8 +245,9 @@ def decision_cost(
     import jax
     import jax.numpy as jnp
 
-    from rtnav import belief_tracker, edge_refinement, route_tracker
-    from rtnav.tracker_config import DEFAULT_TRACKER
+    from rtnav.tracking import belief_tracker, edge_refinement
+    from rtnav.tracking import paper_tracker as route_tracker
+    from rtnav.tracking.tracker_config import DEFAULT_TRACKER
 
     mem, odom, scan, mask, count = _synthetic(batch, seed, anchors)
     rows = jnp.ones((batch,), bool)

@@ -17,13 +17,14 @@ from dataclasses import replace
 import numpy as np
 
 from benchmarks.common import environment, write_result
+from rtnav.build import make_engine
 from rtnav.compile_cache import enable_compilation_cache
-from rtnav.configurations import PAPER_TABLE, resolve
-from rtnav.episode_pool import episode_pool
+from rtnav.evaluation.configurations import PAPER_TABLE, resolve
+from rtnav.evaluation.episode_pool import episode_pool
+from rtnav.evaluation.runner import run_batch
 from rtnav.kernels.icp_config import resolve_nn_method
 from rtnav.policies.surrogate import SurrogatePolicy
-from rtnav.runner import run_batch
-from rtnav.settings import EvalSettings, make_engine
+from rtnav.settings import EvalSettings
 
 
 def main() -> None:

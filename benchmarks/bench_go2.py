@@ -101,7 +101,7 @@ def office_falls(policy, batch: int, chunks: int, seed: int, family: str) -> dic
     """Falls of the Go2 body under random NaVILA commands, one per 0.5 s chunk (policy: a
     Go2Policy, or a GaitConfig for the trot controller)."""
     from benchmarks.bench_world import batch_inputs
-    from rtnav.envs.bodies.go2 import Go2Body, Go2Config
+    from rtnav.envs.bodies.go2_body import Go2Body, Go2Config
     from rtnav.envs.world import build_world
 
     if isinstance(policy, gait.GaitConfig):

@@ -1,12 +1,12 @@
 """Route-memory relocalisation on real 2-D LiDAR logs (CARMEN, corrected poses).
 
-    python -m benchmarks.bench_real_logs --data-dir ../shared/data/carmen
+    python -m benchmarks.bench_real_logs --data-dir DIR   # DIR holds <name>-corrected.log.gz
 
-Each log is replayed as a route (`rtnav.log_replay`: anchors every 1.0 m, revisits within
+Each log is replayed as a route (`rtnav.logs.replay`: anchors every 1.0 m, revisits within
 1.0 m and >= 60 s later, the tracker's recovery registration from an odometry prior). The
 three corrected logs record their corrected pose as odometry, so the prior is the corrected
-pose plus the documented random-walk drift (`rtnav.envs.logs.drift`) times a scale: the
-headline scale (1.0 by default) gets the full summary (`rtnav.logs_report`: per direction,
+pose plus the documented random-walk drift (`rtnav.envs.lidar_logs.drift`) times a scale: the
+headline scale (1.0 by default) gets the full summary (`rtnav.logs.summary`: per direction,
 success within 0.3 m / 5 deg, error quantiles, the relocalisation confidence's AUROC / Brier /
 ECE and reliability diagram, raw and Platt re-calibrated on the held-out time half, the
 reliability models' heads) and a picture; every scale of --drift-scales gets a short row
@@ -25,17 +25,17 @@ from pathlib import Path
 
 from benchmarks.common import environment, write_result
 from rtnav.compile_cache import enable_compilation_cache
-from rtnav.envs.logs.carmen import read_carmen
-from rtnav.envs.logs.drift import DriftConfig
-from rtnav.log_outputs import config_dict, load_model
-from rtnav.log_replay import DEFAULT_REPLAY, replay_log
-from rtnav.logs_report import summarise
-from rtnav.reliability import HeuristicReliability
+from rtnav.envs.lidar_logs.carmen import read_carmen
+from rtnav.envs.lidar_logs.drift import DriftConfig
+from rtnav.logs.outputs import config_dict, load_model
+from rtnav.logs.replay import DEFAULT_REPLAY, replay_log
+from rtnav.logs.summary import summarise
+from rtnav.reliability.guard import HeuristicReliability
 
 LOGS = ("intel", "aces", "infinite-corridor")
 BUNDLED = (
-    "rtnav.reliability_checkpoint:load_log_reliability",
-    "rtnav.reliability_checkpoint:load_default_reliability",
+    "rtnav.reliability.checkpoint:load_log_reliability",
+    "rtnav.reliability.checkpoint:load_default_reliability",
 )
 """Models scored when no --model is given: the simulated-log model (trained on simulated
 logs under the log sensor) and the tracker's default model (trained on tracking decisions)."""
@@ -77,7 +77,7 @@ def _targets(logs: dict, models: list[str], headline: float) -> dict:
 
 
 def _bundled(spec: str) -> bool:
-    from rtnav import reliability_checkpoint as lr
+    from rtnav.reliability import checkpoint as lr
 
     path = lr.LOG_CHECKPOINT if spec.endswith("load_log_reliability") else lr.DEFAULT_CHECKPOINT
     return path.is_dir()
@@ -85,7 +85,12 @@ def _bundled(spec: str) -> bool:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data-dir", default="../shared/data/carmen")
+    ap.add_argument(
+        "--data-dir",
+        required=True,
+        help="folder of the CARMEN logs, <name>-corrected.log.gz (intel, aces, infinite-corridor "
+        "of the public Radish/CARMEN collection)",
+    )
     ap.add_argument("--logs", default=",".join(LOGS), help="names: <name>-corrected.log.gz")
     ap.add_argument("--drift-scales", default="0,0.25,0.5,1,2")
     ap.add_argument("--headline", type=float, default=1.0, help="drift scale of the summary")
@@ -133,8 +138,8 @@ def main() -> None:
                 entry["summary"] = summary
                 entry["config"] = config_dict(cfg)
                 if args.figures:
-                    from rtnav.envs.logs.sensor import scan_points, sensor_config
-                    from rtnav.viz.log_view import anchor_map, draw_replay
+                    from rtnav.envs.lidar_logs.sensor import scan_points, sensor_config
+                    from rtnav.logs.picture import anchor_map, draw_replay
 
                     pts, msk = scan_points(log, sensor_config(log, max_range=cfg.max_range))
                     png = draw_replay(result, Path(args.figures) / f"{name}.png",

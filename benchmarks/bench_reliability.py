@@ -1,11 +1,10 @@
 """Reliability model: training time on synthetic rows and offline threshold-sweep time.
 
-Training: `rtnav.train_reliability.train.train` with the default settings (3 grouped
+Training: `rtnav.train_reliability.fit_model.train` with the default settings (3 grouped
 calibration folds + the final fit, each three heads of boosted trees, or with `--model mlp`
 an ensemble of three 64-32 MLPs with auxiliary targets and early stopping; Platt, the paper's
 threshold rule with 1,000 episode bootstrap resamples) on `--rows` synthetic decisions of
-`--features`
-columns (341 = the tracker's decision feature count), timed end to end in this process
+`--features` columns (341 = the tracker's decision feature count), timed end to end in this process
 including JIT compilation (the persistent compilation cache is not enabled). Sweep:
 `sweep.sweep` over `--triples` threshold triples (a cubic grid) and the same rows, by both of
 its methods (the default 3-D cumulative histogram, and the direct row x triple comparison it
@@ -41,11 +40,11 @@ def main() -> None:
     ap.add_argument("--out", default=None, help="JSON path (default results/reliability_<be>.json)")
     args = ap.parse_args()
 
-    from rtnav.train_reliability.metrics import head_metrics
+    from rtnav.train_reliability.fit_model import default_config, train
     from rtnav.train_reliability.predict import predict_p_bad, predict_reliability
+    from rtnav.train_reliability.probability_metrics import head_metrics
     from rtnav.train_reliability.sweep import sweep, threshold_grid
     from rtnav.train_reliability.synthetic import synthetic_rows
-    from rtnav.train_reliability.train import default_config, train
 
     env = environment()
     t0 = time.perf_counter()

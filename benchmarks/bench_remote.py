@@ -26,7 +26,7 @@ from importlib import metadata
 import numpy as np
 
 from benchmarks.common import environment, parse_ints, write_result
-from rtnav.policies.base import Observation
+from rtnav.policies.policy import Observation
 from rtnav.policies.remote.pool import PoolConfig
 from rtnav.policies.remote.remote_policy import RemoteConfig, RemotePolicy
 

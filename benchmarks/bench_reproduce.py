@@ -35,7 +35,7 @@ def main() -> None:
     from rtnav.compile_cache import enable_compilation_cache
     from rtnav.reproduce import run_and_report
     from rtnav.reproduce.bodies import parse_bodies
-    from rtnav.reproduce.plan import StudyConfig, small
+    from rtnav.reproduce.study_plan import StudyConfig, small
 
     enable_compilation_cache()
     config = small() if args.small else StudyConfig()

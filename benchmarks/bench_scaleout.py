@@ -1,6 +1,6 @@
 """Scale-out of round-trip evaluation: episode-configurations per minute with the rows of a
-batch split over 1, 2, 4 local devices (rtnav.sharding) and with batches spread over 1, 2 Ray
-workers on this host (rtnav.distributed), as ratios to one device / one worker.
+batch split over 1, 2, 4 local devices (rtnav.evaluation.sharding) and with batches spread over 1,
+2 Ray workers on this host (rtnav.distributed), as ratios to one device / one worker.
 
     python -m benchmarks.bench_scaleout --devices 1,2,4 --workers 1,2
 
@@ -46,7 +46,7 @@ def _settings(args):
 
 
 def _pool(s, batches: int, offset: int = 0):
-    from rtnav.episode_pool import episode_pool
+    from rtnav.evaluation.episode_pool import episode_pool
 
     n = s.runner.batch_episodes
     pool, scenes = episode_pool(s.family, n * (offset + batches), s.seed)
@@ -57,12 +57,11 @@ def child(args) -> dict:
     """One device count, in this process (XLA_FLAGS set by the parent)."""
     import jax
 
+    from rtnav.build import make_engine, make_policy
     from rtnav.compile_cache import enable_compilation_cache
-    from rtnav.configurations import resolve
-    from rtnav.policy_factory import make_policy
-    from rtnav.runner import run_batch
-    from rtnav.settings import make_engine
-    from rtnav.sharding import RowPlacement
+    from rtnav.evaluation.configurations import resolve
+    from rtnav.evaluation.runner import run_batch
+    from rtnav.evaluation.sharding import RowPlacement
 
     enable_compilation_cache()
     s = _settings(args)
@@ -119,7 +118,7 @@ def worker_leg(args, workers: int) -> dict:
     import ray
 
     from rtnav.distributed.driver import run_distributed
-    from rtnav.results import RunDir
+    from rtnav.evaluation.results import RunDir
 
     s = _settings(args)
     n = s.runner.batch_episodes

@@ -8,7 +8,7 @@ Beams are cast counter-clockwise from the sensor's +x axis (beam 0 straight ahea
 field of view is narrower than 360 deg, in which case they span [-fov/2, +fov/2]; with
 `beam_endpoint=False` they are fov/num_beams apart from -fov/2 and stop one step short of
 +fov/2, the convention of 2-D laser logs (180 beams: -90, -89, .., +89 deg; see
-`rtnav.envs.logs.sensor.sensor_config`).
+`rtnav.envs.lidar_logs.sensor.sensor_config`).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import jax.numpy as jnp
 from flax import struct
 from mujoco import mjx
 
-from rtnav.envs.bodies.base import Body, BodyState
+from rtnav.envs.bodies.body import Body, BodyState
 from rtnav.envs.world import World, default_row_batch, map_rows, row_model
 
 

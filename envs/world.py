@@ -17,9 +17,9 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
-from rtnav.envs.bodies.base import Body
-from rtnav.envs.scenes.mjcf import box_geoms, scene_mjcf
+from rtnav.envs.bodies.body import Body
 from rtnav.envs.scenes.scene import Scene
+from rtnav.envs.scenes.scene_mjcf import box_geoms, scene_mjcf
 
 
 @struct.dataclass
@@ -148,7 +148,8 @@ def build_world(
 
 def default_row_batch() -> int | None:
     """Rows vectorised together by map_rows: all on accelerators; one at a time on CPU,
-    where vmapping every row over 100+ geoms thrashes the caches (measured 2-3x slower)."""
+    where vmapping every row over 100+ geoms thrashes the caches (slower, see
+    benchmarks/results/world_cpu.json)."""
     return None if jax.default_backend() != "cpu" else 1
 
 

@@ -35,7 +35,7 @@ with one candidate the pair differences are 0.
 | near_ties | basins scoring >= 0.85 x the best basin | count |
 | basin_ratio | second / best basin score | 1 |
 | basin_margin | best - second basin score | sqrt(points) |
-| multimodal | high-confidence multimodal flag (PAPER.md) | 1 |
+| multimodal | high-confidence multimodal flag (docs/method.md) | 1 |
 | second_dt | translation between the best two basins (0 if one) | m |
 | second_dyaw | abs yaw between the best two basins (0 if one) | rad |
 | basin{k}_valid | basin k exists | 1 |

@@ -66,7 +66,7 @@ class Registration:
     basin_pose: jnp.ndarray  # [B, C, K, 3] leader pose
     ratio: jnp.ndarray  # [B, C] second / best basin score, 0 with fewer than two basins
     margin: jnp.ndarray  # [B, C] best - second basin score
-    multimodal: jnp.ndarray  # [B, C] bool, high-confidence multimodal (PAPER.md)
+    multimodal: jnp.ndarray  # [B, C] bool, high-confidence multimodal (docs/method.md)
     yaw_entropy: jnp.ndarray  # [B, C] normalised entropy of the score over seeds, [0, 1]
     yaw_peak_width: jnp.ndarray  # [B, C] fraction of seeds scoring >= half the best score
     n_source: jnp.ndarray  # [B, C] int32 valid anchor points

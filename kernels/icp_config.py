@@ -1,4 +1,4 @@
-"""Paper defaults of the batched 2-D ICP (PAPER.md, "Registration and route state")."""
+"""Paper defaults of the batched 2-D ICP (docs/method.md, "Registration and route state")."""
 
 from __future__ import annotations
 
@@ -53,8 +53,8 @@ class ICPConfig:
     nn_chunk: int = 16
     """Anchor points per step of the "stream" search over the valid prefix (speed only)."""
     nn_query_block: int = 64
-    """Anchor points per program of the "pallas" search (speed only; 32-128 with 32-point
-    tiles measured within 5% of each other on an H100, larger blocks and tiles slower)."""
+    """Anchor points per program of the "pallas" search (speed only; the GPU sweep is in
+    benchmarks/results/icp_gpu_tiles.json)."""
     nn_target_tile: int = 32
     """Scan points per inner tile of the "pallas" search (speed only)."""
     nn_warps: int = 4

@@ -19,7 +19,7 @@ from flax import struct
 
 @dataclass(frozen=True)
 class LocalizabilityConfig:
-    """PAPER.md, "Registration and route state" and "Reliability model"."""
+    """docs/method.md, "Registration and route state" and "Reliability model"."""
 
     k: int = 8
     """Neighbours (the point included) of the normal PCA."""
@@ -46,7 +46,7 @@ class Localizability:
     condition: jnp.ndarray  # [...] lambda_max / lambda_min (capped at 1e12)
     yaw_information: jnp.ndarray  # [...] m^2, Schur complement of yaw per point
     degeneracy: jnp.ndarray  # [...] lambda_min / lambda_max of sum n n^T, [0, 1]
-    weak: jnp.ndarray  # [...] bool, weak localizability (PAPER.md)
+    weak: jnp.ndarray  # [...] bool, weak localizability (docs/method.md)
     count: jnp.ndarray  # [...] int32 points with a normal
 
 

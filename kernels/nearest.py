@@ -9,16 +9,15 @@ Two formulations of the same brute force:
 - ``"stream"`` (default) walks the valid targets in blocks of ``block`` with a running
   (min, argmin) per query, so each step is an elementwise pass over the queries that XLA
   vectorises, memory stays O(queries), and the trip count is the batch's largest valid target
-  count rather than the padded capacity. Measured 4-6 G pairs/s on 2 CPU cores, against
-  0.07-0.2 G pairs/s for the [Q, P] broadcast formulations. `nearest_stream_prefix` also
+  count rather than the padded capacity; an order of magnitude faster on CPU cores than the
+  [Q, P] broadcast formulations (benchmarks/results/icp_cpu.json). `nearest_stream_prefix` also
   skips queries past a valid prefix (the masked anchor points of ICP).
 
 Tried and dropped: sorting queries and targets by x so that each chunk of queries visits only
-the target blocks it can reach (exact, and it visits ~2 of 9 blocks on room scans) measured
-2.5x slower on 2 CPU cores, because XLA's CPU sort of 12k queries alone costs more than a
-whole streaming pass.
+the target blocks it can reach (exact, and it visits few blocks on room scans) was slower on
+CPU cores, because XLA's CPU sort of the queries alone costs more than a whole streaming pass.
 - ``"dense"`` materialises [Q, P] distance tiles and reduces them (variadic min/argmin);
-  ~0.8 G pairs/s on the same cores; kept as the reference formulation.
+  kept as the reference formulation.
 
 On a GPU both are bound by memory traffic and kernel launches; `nearest_pallas.py` holds the
 GPU formulation (one kernel that keeps its queries in registers).

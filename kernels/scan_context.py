@@ -24,7 +24,8 @@ from rtnav.kernels.pose2d import wrap_angle
 
 @dataclass(frozen=True)
 class ScanContextConfig:
-    """Descriptor layout (PAPER.md, "Reliability model") and the agreement threshold (ours)."""
+    """Descriptor layout (docs/method.md, "Reliability model") and the agreement threshold
+    (ours)."""
 
     rings: int = 20
     """Radial bins."""

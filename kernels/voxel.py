@@ -22,7 +22,7 @@ import jax.numpy as jnp
 
 @dataclass(frozen=True)
 class VoxelConfig:
-    """Paper defaults of the anchor and scan point sets (PAPER.md, "Route memory")."""
+    """Paper defaults of the anchor and scan point sets (docs/method.md, "Route memory")."""
 
     voxel: float = 0.10
     """Voxel edge in metres."""

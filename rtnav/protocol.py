@@ -1,4 +1,4 @@
-"""The round-trip protocol: phases, budgets and leg outcomes (PAPER.md "Protocol").
+"""The round-trip protocol: phases, budgets and leg outcomes (docs/method.md, "Protocol").
 
 Phases per row: OUTBOUND -> CONFIRM (in-place 360 deg scan) -> RETURN -> DONE. Outbound and
 Return run as separate batched legs with the Outbound fork between them: each episode's
@@ -30,18 +30,23 @@ END_INFRASTRUCTURE = 6
 END_NAMES = ("running", "stop", "budget", "motionless", "fallen", "not_started", "infrastructure")
 
 
+CHUNK_SECONDS = 0.5  # s: one action chunk (NaVILA's execution of an action step)
+FORWARD_SPEED = 0.5  # m/s: body vx while an action moves forward
+TURN_RATE = math.pi / 6  # rad/s: |wz| while an action turns
+
+
 @dataclass(frozen=True)
 class ProtocolConfig:
     """Budgets and success rule (the paper's settings)."""
 
-    chunk_seconds: float = 0.5  # one action chunk
+    chunk_seconds: float = CHUNK_SECONDS  # one action chunk
     outbound_budget_s: float = 50.0  # 2,500 control steps at 50 Hz
     return_budget_s: float = 100.0
     motionless_s: float = 20.0  # 1,000 control steps at 50 Hz without motion end a leg
     motion_epsilon: float = 0.02  # m (or the equivalent 0.02 rad) per chunk counts as motion
     success_radius: float = 3.0  # m: a valid STOP within this of the leg's goal
     confirm_turn_deg: float = 360.0  # in-place scan after the Outbound STOP (paper's text)
-    turn_rate: float = math.pi / 6  # rad/s of the confirm scan
+    turn_rate: float = TURN_RATE  # rad/s of the confirm scan
 
     def chunks(self, seconds: float) -> int:
         return int(round(seconds / self.chunk_seconds))

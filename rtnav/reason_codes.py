@@ -22,13 +22,13 @@ class Reason(IntEnum):
     PARSE_DEFAULT_MAGNITUDE = 12  # kind read, no number: smallest magnitude used
     PARSE_FALLBACK = 13  # nothing parseable: forward 25 cm substituted
 
-    # Structured route hint, D1 (rtnav.route_hint).
+    # Structured route hint, D1 (rtnav.interfaces.hint).
     HINT_SHOWN = 100
     HINT_WITHHELD_LOW_CONFIDENCE = 101  # relocalisation confidence below the authorisation gate
     HINT_WITHHELD_GUARD = 102  # reliability guard did not trust the route state
     HINT_NO_MEMORY = 103  # hint off for this row, no route memory, or no finite estimate
 
-    # Hint-action arbiter, D2 (rtnav.action_arbiter). Table II of the paper.
+    # Hint-action arbiter, D2 (rtnav.interfaces.arbiter). Table II of the paper.
     ARB_CONSISTENT = 200  # VLA action agrees with the bearing class
     ARB_CONFLICT_NOT_TRAVERSABLE = 201  # conflict, corridor blocked: VLA action kept
     ARB_OVERRIDDEN = 202  # conflict, corridor free, guard passed: replacement executed
@@ -38,7 +38,7 @@ class Reason(IntEnum):
     ARB_VLA_STOP_KEPT = 206  # VLA proposed STOP: never overridden into motion
     ARB_OFF = 207  # arbitration off for this row, or no finite estimate
 
-    # Terminal verifier, D3 (rtnav.terminal_verifier).
+    # Terminal verifier, D3 (rtnav.interfaces.verifier).
     VER_ACCEPT = 300  # STOP request supported by the evidence: STOP executed
     VER_VETO = 301  # STOP request contradicted by confident evidence: drive towards home
     VER_DEFER = 302  # STOP request with weak evidence: not executed now, re-decided next query
@@ -50,7 +50,7 @@ class Reason(IntEnum):
     VER_FORCE_GUARD_BLOCKED = 308  # forced stop wanted, reliability guard refused: VLA kept
     VER_OFF = 309  # verifier off for this row: VLA action (STOP included) passed through
 
-    # Stuck recovery (rtnav.stuck_recovery).
+    # Stuck recovery (rtnav.interfaces.stuck_recovery).
     STUCK_IDLE = 400  # not stuck: VLA action kept
     STUCK_TRIGGERED = 401  # stuck detected this query: first turn step emitted
     STUCK_TURNING = 402  # turning in 45 degree steps towards yaw + 180 degrees
@@ -63,14 +63,14 @@ class Reason(IntEnum):
     STUCK_EXHAUSTED = 409  # stuck, but all attempts of the episode are used: VLA action kept
     STUCK_OFF = 410  # stuck recovery off for this row
 
-    # Geometry-only reverse-polyline follower (rtnav.route_follower).
+    # Geometry-only reverse-polyline follower (rtnav.interfaces.follower).
     FOLLOW_FORWARD = 500
     FOLLOW_TURN_LEFT = 501
     FOLLOW_TURN_RIGHT = 502
     FOLLOW_ARRIVED = 503  # last breadcrumb reached: STOP requested (the verifier decides)
     FOLLOW_NO_ROUTE = 504  # no valid breadcrumb: STOP requested
 
-    # Route-state tracker outcome per decision (rtnav.route_estimate.TrackOutcome).
+    # Route-state tracker outcome per decision (rtnav.tracking.estimate.TrackOutcome).
     TRACK_INACTIVE = 600  # row not tracked (no memory, not in Return)
     TRACK_LOCALISED = 601  # consistent registration: belief corrected, route state kept
     TRACK_PROMOTED = 602  # next anchor promoted to current
@@ -85,7 +85,7 @@ class Reason(IntEnum):
     TRACK_BELIEF_PREDICTED = 611  # route belief: no candidate accepted, motion model only
     TRACK_BELIEF_RECOVERY = 612  # route belief: window registered with every yaw seed
 
-    # Reliability guard (rtnav.reliability.GuardReason).
+    # Reliability guard (rtnav.reliability.guard.GuardReason).
     GUARD_TRUSTED = 700
     GUARD_BLOCKED_POSE = 701
     GUARD_BLOCKED_BEARING = 702

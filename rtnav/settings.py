@@ -1,14 +1,20 @@
-"""The one place a run's settings come together: paper defaults from each module's frozen
-config, overridden from a TOML file and the command line, written beside the results.
+"""The schema of a run's settings: each component's frozen config with its defaults (defined
+once, in the component's module), overridden from a TOML file and the command line, written
+beside the results. This module only describes a run; rtnav.build turns a description into an
+engine and a policy, so nothing here imports the runner.
 
 TOML layout: top-level keys of EvalSettings (family, episodes, seed, configurations, policy)
-and one table per component, e.g.
+and one table per component, nested where the component is, e.g.
 
     episodes = 64
     [protocol]
     return_budget_s = 120.0
     [lidar]
     range_noise = 0.02
+    [interfaces.verifier]
+    max_defers = 2
+
+docs/settings.md lists every table, and the constants that are fixed in code.
 """
 
 from __future__ import annotations
@@ -18,21 +24,23 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rtnav.configurations import PAPER_TABLE
-from rtnav.envs.bodies.go2 import Go2Config
+from rtnav.envs.bodies.go2_body import Go2Config
 from rtnav.envs.bodies.kinematic import KinematicConfig
 from rtnav.envs.lidar import LidarConfig
+from rtnav.evaluation.configurations import PAPER_TABLE
+from rtnav.evaluation.runner_config import RunnerConfig
+from rtnav.interfaces.decision import InterfacesConfig
+from rtnav.memory.route_memory import MemoryConfig
 from rtnav.protocol import ProtocolConfig
-from rtnav.route_memory import MemoryConfig
-from rtnav.runner import Engine, RunnerConfig
-from rtnav.tracker_config import TrackerConfig
+from rtnav.tracking.oracle import OracleTargetConfig
+from rtnav.tracking.tracker_config import TrackerConfig
 
 POLICIES = ("surrogate", "oracle_expert", "remote")
 BODIES = ("kinematic", "go2")
 
 
 @dataclass(frozen=True)
-class RemoteSettings:
+class RemoteServersConfig:
     """The external policy servers of `policy = "remote"` (rtnav.policies.remote).
 
     servers: endpoints, "host:port" (navila) or "ws://host:port" (vla-eval); protocol: "navila"
@@ -61,12 +69,12 @@ class EvalSettings:
     seed: int = 0
     configurations: tuple[str, ...] = PAPER_TABLE
     policy: str = "surrogate"
-    # "selected": the paper-style cohort (rtnav.cohort: the easiest `episodes` of
+    # "selected": the paper-style cohort (rtnav.evaluation.cohort: the easiest `episodes` of
     # episodes x 264/50 candidate routes); "all": the unselected procedural pool.
     cohort: str = "selected"
     # Reliability model of the online rows: "default" (the bundled trained model,
-    # rtnav/reliability_model; the heuristic stand-in if none is bundled), "heuristic", or the
-    # path of a checkpoint written by `rtnav reliability train`.
+    # rtnav/reliability/reliability_model; the heuristic stand-in if none is bundled), "heuristic",
+    # or the path of a checkpoint written by `rtnav reliability train`.
     reliability: str = "default"
     runner: RunnerConfig = field(default_factory=RunnerConfig)
     protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
@@ -74,12 +82,17 @@ class EvalSettings:
     # Scans are voxelised once per chunk by the rollout, so the memory takes them as they are.
     memory: MemoryConfig = field(default_factory=lambda: MemoryConfig(voxelise=False))
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    # The Return interfaces: [interfaces.hint], [interfaces.arbiter], [interfaces.verifier],
+    # [interfaces.stuck_recovery], [interfaces.follower].
+    interfaces: InterfacesConfig = field(default_factory=InterfacesConfig)
+    # The Oracle rows' target rule (which anchor the oracle estimate points at).
+    oracle: OracleTargetConfig = field(default_factory=OracleTargetConfig)
     kinematic: KinematicConfig = field(default_factory=KinematicConfig)
     # "kinematic": the fast calibrated stand-in; "go2": the MJX Go2 (settings in [go2]; its
     # controller is the learned policy when bundled, else the trot controller).
     body: str = "kinematic"
     go2: Go2Config = field(default_factory=Go2Config)
-    remote: RemoteSettings = field(default_factory=RemoteSettings)
+    remote: RemoteServersConfig = field(default_factory=RemoteServersConfig)
 
     def __post_init__(self) -> None:
         if self.policy not in POLICIES:
@@ -136,40 +149,3 @@ def load(path: Path | None = None, overrides: dict | None = None) -> EvalSetting
     if overrides:
         settings = _replace(settings, {k: v for k, v in overrides.items() if v is not None}, "")
     return settings
-
-
-def reliability_model(settings: EvalSettings):
-    """The ReliabilityModel `settings.reliability` names (checked against the tracker's
-    feature schema: a checkpoint trained on other features raises a ValueError)."""
-    from rtnav.learned_reliability import decision_schema
-    from rtnav.reliability import HeuristicReliability
-    from rtnav.reliability_checkpoint import load_reliability, online_model
-
-    schema = decision_schema(settings.tracker)
-    if settings.reliability == "default":
-        return online_model(schema)
-    if settings.reliability == "heuristic":
-        return HeuristicReliability()
-    return load_reliability(Path(settings.reliability), schema)
-
-
-def make_engine(settings: EvalSettings, policy, runner: RunnerConfig | None = None) -> Engine:
-    """The runner's engine for these settings with the given policy (settings.body)."""
-    from rtnav.envs.bodies.kinematic import KinematicBody
-
-    if settings.body == "go2":
-        from rtnav.envs.bodies.go2 import Go2Body
-
-        body = Go2Body(settings.go2)
-    else:
-        body = KinematicBody(settings.kinematic)
-    return Engine(
-        body=body,
-        policy=policy,
-        lidar=settings.lidar,
-        protocol=settings.protocol,
-        memory=settings.memory,
-        tracker=settings.tracker,
-        runner=runner or settings.runner,
-        reliability=reliability_model(settings),
-    )

@@ -1,6 +1,6 @@
 """The paper's model type as an anchor: scikit-learn HistGradientBoosting + Platt, per head.
 
-Hyper-parameters from PAPER.md (150 trees, learning rate 0.07, 31 leaves, depth 6, min leaf
+Hyper-parameters from docs/method.md (150 trees, learning rate 0.07, 31 leaves, depth 6, min leaf
 30, l2 1.0), episode-balancing sample weights, NaN handled natively by the trees. Platt
 scaling is fitted on out-of-fold raw scores over the same grouped folds the model uses, and the
 final trees are fitted on all training rows. scikit-learn is an optional dependency (extras

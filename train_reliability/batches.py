@@ -11,7 +11,7 @@ from pathlib import Path
 from rtnav.envs.episodes import Episode
 from rtnav.envs.scenes import FAMILIES
 from rtnav.envs.scenes.scene import Scene
-from rtnav.episode_pool import episode_pool
+from rtnav.evaluation.episode_pool import episode_pool
 
 
 def check_families(families: tuple[str, ...]) -> None:

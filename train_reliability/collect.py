@@ -26,13 +26,14 @@ from pathlib import Path
 
 import numpy as np
 
-from rtnav.configurations import ESTIMATE_ONLINE, Configuration, resolve
+from rtnav.build import make_engine
+from rtnav.evaluation.configurations import ESTIMATE_ONLINE, Configuration, resolve
+from rtnav.evaluation.runner import RunnerConfig, run_batch
 from rtnav.kernels import pose2d
-from rtnav.learned_reliability import FeatureSchema
 from rtnav.policies.surrogate import SurrogatePolicy
-from rtnav.runner import RunnerConfig, run_batch
-from rtnav.settings import EvalSettings, make_engine
-from rtnav.tracker_features import FEATURE_SCHEMA_VERSION, decision_names
+from rtnav.reliability.learned import FeatureSchema
+from rtnav.settings import EvalSettings
+from rtnav.tracking.tracker_features import FEATURE_SCHEMA_VERSION, decision_names
 from rtnav.train_reliability.batches import batches, check_families, claim
 from rtnav.train_reliability.rows import make_rows, write_rows
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rtnav.train_reliability.metrics import auroc
+from rtnav.train_reliability.probability_metrics import auroc
 
 
 def paired_auroc_bootstrap(

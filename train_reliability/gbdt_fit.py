@@ -1,4 +1,5 @@
-"""Fit gradient-boosted trees (rtnav.boosted_trees.TreeEnsemble) in JAX: histogram boosting.
+"""Fit gradient-boosted trees (rtnav.reliability.boosted_trees.TreeEnsemble) in JAX: histogram
+boosting.
 
 Per head, logistic loss, Newton leaves (value = -lr G / (H + l2)), episode sample weights:
   1. bins: per feature up to `bins - 1` value bins from the training rows (midpoints between
@@ -30,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rtnav.boosted_trees import TreeEnsemble, tree_values
+from rtnav.reliability.boosted_trees import TreeEnsemble, tree_values
 from rtnav.train_reliability.split import group_holdout
 
 MIN_PAD = 2048
@@ -39,10 +40,9 @@ MIN_PAD = 2048
 @dataclass(frozen=True)
 class TreesConfig:
     """Boosting settings (per head). Near the paper's trees (150 x lr 0.07, 31 leaves, depth
-    6, min leaf 30, l2 1): on the collected rows, depth 5-6, 150-300 trees, 64 or 255 bins and
-    row/feature subsampling all ranked held-out rows within +-0.003 AUROC of each other; early
-    stopping on a 15% scene split stopped at ~100 trees and lost ~0.005 (the trees then see
-    fewer rows), so it is off unless val_fraction > 0."""
+    6, min leaf 30, l2 1). Held-out ranking was insensitive to depth, tree count, bins and
+    subsampling near these values; early stopping on a scene split stopped early and ranked
+    worse (the trees then see fewer rows), so it is off unless val_fraction > 0."""
 
     max_trees: int = 200
     learning_rate: float = 0.07

@@ -1,4 +1,4 @@
-"""Reliability labels from the simulator's errors of the route estimate (PAPER.md).
+"""Reliability labels from the simulator's errors of the route estimate (docs/method.md).
 
 bearing bad if |bearing error| > 30 deg; distance bad if |distance error| > 0.5 m; pose bad if
 either. A value exactly at the tolerance is good (the paper's "within tolerance" is <=).
@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-BEARING_BAD_DEG = 30.0
-DISTANCE_BAD_M = 0.5
+from rtnav.reliability.guard import BEARING_BAD_DEG, DISTANCE_BAD_M
+
 HEADS = ("pose", "bearing", "distance")
 LABEL_COLUMNS = ("bad_pose", "bad_bearing", "bad_distance")
 

@@ -1,4 +1,4 @@
-"""Fit the reliability MLP ensemble (rtnav.learned_reliability.ReliabilityMLP) with optax.
+"""Fit the reliability MLP ensemble (rtnav.reliability.learned.ReliabilityMLP) with optax.
 
 Targets: the three labels (pose, bearing, distance) plus auxiliary ones (the error beyond
 other tolerances, `labels.training_targets`). Loss: episode-weighted binary cross-entropy,
@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from rtnav.learned_reliability import Normaliser, ReliabilityMLP, normalise
+from rtnav.reliability.learned import Normaliser, ReliabilityMLP, normalise
 from rtnav.train_reliability.split import group_holdout
 
 

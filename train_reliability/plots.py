@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rtnav.train_reliability.metrics import ece, equal_mass_bins
+from rtnav.train_reliability.probability_metrics import ece, equal_mass_bins
 
 
 def _pyplot():

@@ -9,8 +9,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rtnav.learned_reliability import LearnedReliability
-from rtnav.reliability import ReliabilityModel
+from rtnav.reliability.guard import ReliabilityModel
+from rtnav.reliability.learned import LearnedReliability
 
 CHUNK = 16384
 

@@ -30,7 +30,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from rtnav.learned_reliability import FeatureSchema
+from rtnav.reliability.learned import FeatureSchema
 from rtnav.train_reliability.labels import (
     BEARING_BAD_DEG,
     DISTANCE_BAD_M,

@@ -2,7 +2,7 @@
 
 The tracker's rows (`collect`) are decisions of a robot that tracks its route: a fresh prior,
 two candidates, a 360 deg scan; almost every registration there is right, and what goes
-wrong is the route geometry. A real log's replay (rtnav.log_replay) asks another question:
+wrong is the route geometry. A real log's replay (rtnav.logs.replay) asks another question:
 one registration from a drifted odometry prior against the nearest anchors of any earlier
 pass, with the log's 180 deg sensor, where the registration itself often fails. A model that
 is to score those rows without seeing any of them needs simulated rows of that kind. Here:
@@ -40,14 +40,14 @@ import numpy as np
 from rtnav.envs.bodies.kinematic import KinematicBody, KinematicConfig
 from rtnav.envs.episodes import Episode
 from rtnav.envs.lidar import LidarConfig, scan
-from rtnav.envs.logs import se2
-from rtnav.envs.logs.carmen_write import write_carmen
+from rtnav.envs.lidar_logs import se2
+from rtnav.envs.lidar_logs.carmen_write import write_carmen
 from rtnav.envs.planning import nav_grid
 from rtnav.envs.scenes.scene import Scene
 from rtnav.envs.world import build_world
-from rtnav.learned_reliability import FeatureSchema
-from rtnav.log_replay import DEFAULT_REPLAY, ReplayConfig, replay_log
-from rtnav.tracker_features import FEATURE_SCHEMA_VERSION, decision_names
+from rtnav.logs.replay import DEFAULT_REPLAY, ReplayConfig, replay_log
+from rtnav.reliability.learned import FeatureSchema
+from rtnav.tracking.tracker_features import FEATURE_SCHEMA_VERSION, decision_names
 from rtnav.train_reliability.batches import batches, check_families, claim
 from rtnav.train_reliability.rows import make_rows, write_rows
 

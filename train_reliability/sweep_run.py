@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rtnav.reliability import PAPER_THRESHOLDS, ReliabilityModel
+from rtnav.reliability.guard import PAPER_THRESHOLDS, ReliabilityModel
 from rtnav.train_reliability.predict import predict_reliability
 from rtnav.train_reliability.rows import Rows
 from rtnav.train_reliability.sweep import pareto_front, sweep
@@ -39,9 +39,9 @@ def sweep_rows(
 ) -> dict:
     """Sweep grid [T, 3] (pose, bearing, distance) over rows scored by model; returns the
     summary written to sweep_summary.json."""
-    from rtnav.results import write_json, write_parquet
+    from rtnav.evaluation.results import write_json, write_parquet
+    from rtnav.train_reliability.markdown_tables import sweep_markdown
     from rtnav.train_reliability.plots import pareto_plot
-    from rtnav.train_reliability.report import sweep_markdown
 
     rule = rule or RuleConfig()
     r = predict_reliability(model, rows.features, rows.schema.names)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rtnav.learned_reliability import FeatureSchema
+from rtnav.reliability.learned import FeatureSchema
 from rtnav.train_reliability.rows import Rows, make_rows
 
 SYNTHETIC_VERSION = "synthetic-1"

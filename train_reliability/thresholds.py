@@ -6,7 +6,7 @@ coverage(t) = fraction trusted; bad rate(t) = fraction of trusted rows that are 
 bound = the `upper_quantile` quantile over bootstrap resamples. The chosen threshold is the
 grid value of largest coverage (ties: the highest such t, the more conservative) with upper
 bound < limit; None when no threshold qualifies (the head is never trusted). Limits follow
-PAPER.md: bearing 0.10, distance 0.05, pose 0.05 (the paper's P(bad) thresholds 0.32 / 0.26 /
+docs/method.md: bearing 0.10, distance 0.05, pose 0.05 (the paper's P(bad) thresholds 0.32 / 0.26 /
 0.30 are reliability 0.68 / 0.74 / 0.70).
 
 The bootstrap resamples clusters (episodes by default: rows of one episode are correlated,
@@ -22,11 +22,11 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from rtnav.reliability import PAPER_THRESHOLDS
+from rtnav.reliability.guard import PAPER_THRESHOLDS
 from rtnav.train_reliability.labels import HEADS
 
 PAPER_MAX_BAD_RATE = (0.05, 0.10, 0.05)
-"""(pose, bearing, distance) bounds on the trusted bad rate (PAPER.md)."""
+"""(pose, bearing, distance) bounds on the trusted bad rate (docs/method.md)."""
 
 
 @dataclass(frozen=True)

@@ -14,8 +14,8 @@ import jax
 import jax.numpy as jnp
 from mujoco import mjx
 
-from rtnav.envs.bodies.base import BodyState
-from rtnav.envs.scenes.mjcf import SCENE_CONAFFINITY
+from rtnav.envs.bodies.body import BodyState
+from rtnav.envs.scenes.scene_mjcf import SCENE_CONAFFINITY
 from rtnav.envs.world import World, default_row_batch, map_rows, row_model
 
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rtnav.envs.scenes.mjcf import SCENE_CONAFFINITY
+from rtnav.envs.scenes.scene_mjcf import SCENE_CONAFFINITY
 
 LEGS = ("FR", "FL", "RR", "RL")
 # (x sign, y sign) of each leg's hip in the trunk frame (x forward, y left).

@@ -5,9 +5,10 @@ a 512 x 512 pinhole camera on the base at (0.1, 0, 0.5) m whose orientation quat
 (-0.5, 0.5, -0.5, 0.5) (ROS optical convention) puts its optical axis along the base's +x,
 level; horizontal aperture 54 mm at Isaac's default 24 mm focal length, so a horizontal
 field of view of 2 atan(54 / 48) = 96.73 deg, square pixels (the same vertically on a square
-image). PAPER.md states the size and the mount. In Isaac the camera rides the base as it pitches
-and rolls with the gait; here the base is planar, so the view is level unless `pitch_deg` tilts it.
-The base height is an assumption: the kinematic body's trunk height (KinematicConfig).
+image). docs/method.md ("Protocol") gives the size and the mount. In Isaac the camera rides the
+base as it pitches and rolls with the gait; here the base is planar, so the view is level unless
+`pitch_deg` tilts it. The base height is an assumption: the kinematic body's trunk height
+(KinematicConfig).
 
 Frames: world x east, y north, z up; base x forward, y left, z up; yaw counter-clockwise.
 """

@@ -7,8 +7,8 @@ grid carries on). A decision shows `n_frames` frames, oldest first, the current 
   sampling "uniform" (default, NaVILA's own): 7 frames evenly spaced over every capture since
       the clear, indices floor(i (L - 1) / 7) for i = 0..6 of the L frames, then the current
       one; as NaVILA-Bench does, a history shorter than 8 is black-padded in front first (so
-      all its frames are shown). PAPER.md: "7 evenly spaced history frames captured every
-      0.5 s + current".
+      all its frames are shown). The method's input (docs/method.md, "Protocol"): seven history
+      frames, evenly spaced over captures every 0.5 s, plus the current one.
   sampling "recent": the last 8 captures (7 at 0.5 s spacing before the current one).
 
 The history is cleared at the phase change (after the Outbound STOP, as NaVILA-Bench's
@@ -41,7 +41,7 @@ SAMPLINGS = ("uniform", "recent")
 class HistoryConfig:
     """How frames are captured and which of them a decision shows."""
 
-    n_frames: int = 8  # frames per decision, history + current (PAPER.md)
+    n_frames: int = 8  # frames per decision, history + current (docs/method.md)
     interval_s: float = 0.5  # capture period, sim seconds
     sampling: str = "uniform"  # "uniform" (NaVILA) or "recent"; see the module docstring
     tolerance_s: float = 1e-6  # a capture at t counts as due within this of its grid time

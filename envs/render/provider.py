@@ -1,7 +1,7 @@
 """RgbFrames: the runner's frame provider (Engine.frames) for host policies that need RGB.
 
-It follows the provider protocol of rtnav.runner: `start_leg(scene_ids, scenes, leg)` at the
-start of every leg, `capture(rows, pose, t_seconds)` each chunk for active rows that do not
+It follows the provider protocol of rtnav.evaluation.runner: `start_leg(scene_ids, scenes, leg)` at
+the start of every leg, `capture(rows, pose, t_seconds)` each chunk for active rows that do not
 decide, and `frames(rows, pose, t_seconds, phase_changed_rows) -> images` (the object itself
 is callable as that) for the deciding rows. Times are sim seconds since the leg's start.
 

@@ -1,6 +1,6 @@
 """A render-only MJCF of a Scene: coloured floors, painted walls, furniture, a ceiling.
 
-Separate from the physics model (rtnav.envs.scenes.mjcf), which stays as it is: this one holds
+Separate from the physics model (rtnav.envs.scenes.scene_mjcf), which stays as it is: this one holds
 no robot (the camera is a free camera placed at the mount, so the robot cannot appear in its
 own view), no padding geoms and no collisions, only what the camera should see. Floors are
 finite planes a few millimetres apart in height (rooms above corridors, then by list order)

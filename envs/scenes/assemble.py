@@ -18,8 +18,8 @@ from rtnav.envs.scenes.connectivity import (
     interior_components,
     largest_component,
 )
+from rtnav.envs.scenes.floor_plan import LayoutError, PlanBuilder
 from rtnav.envs.scenes.geometry import corners
-from rtnav.envs.scenes.plan import LayoutError, PlanBuilder
 from rtnav.envs.scenes.scene import WALL, Scene, rasterize_boxes
 
 

@@ -12,8 +12,8 @@ import numpy as np
 
 from rtnav.envs.scenes import catalog as cat
 from rtnav.envs.scenes import layout as L
+from rtnav.envs.scenes.floor_plan import PlanBuilder
 from rtnav.envs.scenes.furnish import Furnisher
-from rtnav.envs.scenes.plan import PlanBuilder
 from rtnav.envs.scenes.programs import furnish_rooms
 
 MAX_BOXES = 128

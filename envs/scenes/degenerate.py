@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from rtnav.envs.scenes import layout as L
-from rtnav.envs.scenes.plan import PlanBuilder
+from rtnav.envs.scenes.floor_plan import PlanBuilder
 from rtnav.envs.scenes.programs import furnish_rooms
 
 MAX_BOXES = 64

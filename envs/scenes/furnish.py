@@ -19,8 +19,8 @@ import numpy as np
 from scipy import ndimage
 
 from rtnav.envs.scenes.connectivity import inflated_free
+from rtnav.envs.scenes.floor_plan import PlanBuilder
 from rtnav.envs.scenes.geometry import Obb, aabb, corners, obb_overlap, rect_obb
-from rtnav.envs.scenes.plan import PlanBuilder
 from rtnav.envs.scenes.scene import FURNITURE, Room, rasterize_boxes
 
 

@@ -10,7 +10,7 @@ import numpy as np
 from rtnav.envs.scenes import aliased, cluttered, degenerate, office
 from rtnav.envs.scenes.assemble import assemble
 from rtnav.envs.scenes.config import DEFAULT_CONFIG, SceneConfig
-from rtnav.envs.scenes.plan import LayoutError, PlanBuilder
+from rtnav.envs.scenes.floor_plan import LayoutError, PlanBuilder
 from rtnav.envs.scenes.scene import Scene
 
 Builder = Callable[[PlanBuilder, np.random.Generator], None]

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rtnav.envs.scenes.plan import PlanBuilder
+from rtnav.envs.scenes.floor_plan import PlanBuilder
 from rtnav.envs.scenes.scene import Room
 
 RectQ = tuple[int, int, int, int]  # (x0, y0, x1, y1) in quanta

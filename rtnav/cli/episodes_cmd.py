@@ -30,7 +30,7 @@ def make(
 ) -> None:
     """Write the procedural episodes of a family as a VLN-CE file (written atomically)."""
     from rtnav.envs.vlnce import write_vlnce
-    from rtnav.episode_pool import episode_pool
+    from rtnav.evaluation.episode_pool import episode_pool
 
     episodes, scenes = episode_pool(family, count, seed)
     if with_reverse:

@@ -95,14 +95,15 @@ def eval_command(
 
     from tqdm import tqdm
 
+    from rtnav import build
     from rtnav import settings as settings_mod
-    from rtnav.cohort import selected_pool
-    from rtnav.configurations import resolve
-    from rtnav.episode_pool import episode_pool, episodes_from_file
-    from rtnav.policy_factory import frame_provider, make_policy, remote_config
-    from rtnav.report import arbiter_table, format_table, table_one
-    from rtnav.results import RunDir, write_json
-    from rtnav.runner import run
+    from rtnav.build import frame_provider, make_policy, remote_config
+    from rtnav.evaluation.cohort import selected_pool
+    from rtnav.evaluation.configurations import resolve
+    from rtnav.evaluation.episode_pool import episode_pool, episodes_from_file
+    from rtnav.evaluation.results import RunDir, write_json
+    from rtnav.evaluation.runner import run
+    from rtnav.evaluation.table1 import arbiter_table, format_table, table_one
 
     overrides = {
         "family": family, "episodes": episodes, "seed": seed, "policy": policy, "cohort": cohort,
@@ -147,12 +148,12 @@ def eval_command(
             batches_per_shard=shard_batches, node_servers=node_servers,
         )  # fmt: skip
     else:
-        from rtnav.sharding import RowPlacement
+        from rtnav.evaluation.sharding import RowPlacement
 
         policy_obj = make_policy(s.policy, s)
         frames = frame_provider(policy_obj)
         try:
-            engine = settings_mod.make_engine(s, policy_obj)
+            engine = build.make_engine(s, policy_obj)
             engine.frames = frames
             engine.placement = RowPlacement.local(devices)
             resolved["reliability_model"] = engine.reliability.name

@@ -14,7 +14,7 @@ NO_RETURN_HELP = "no-return threshold: 'auto' (detect the marker), 'none' or a r
 
 
 def _reader(fov: float, no_return: str):
-    from rtnav.envs.logs.carmen import ReaderConfig
+    from rtnav.envs.lidar_logs.carmen import ReaderConfig
 
     text = no_return.strip().lower()
     if text == "auto":
@@ -42,9 +42,9 @@ def info(
     no_return: str = typer.Option("auto", help=NO_RETURN_HELP),
 ) -> None:
     """Summarise a log: scans, beams, no-return marker, clock, odometry, path length."""
-    from rtnav.envs.logs.carmen import read_carmen
-    from rtnav.envs.logs.drift import odometry_is_truth
-    from rtnav.envs.logs.revisits import path_length, timestamps_usable
+    from rtnav.envs.lidar_logs.carmen import read_carmen
+    from rtnav.envs.lidar_logs.drift import odometry_is_truth
+    from rtnav.envs.lidar_logs.revisits import path_length, timestamps_usable
 
     g = read_carmen(log, _reader(fov, no_return))
     skipped = ", ".join(f"{k} {v}" for k, v in sorted(g.skipped.items())) or "none"
@@ -57,7 +57,7 @@ def info(
     )
 
 
-LOG_MODEL = "rtnav.reliability_checkpoint:load_log_reliability"
+LOG_MODEL = "rtnav.reliability.checkpoint:load_log_reliability"
 
 
 @app.command("replay")
@@ -94,16 +94,16 @@ def replay(
     write <out>/<log>_summary.json, _config.json, _revisits.parquet and <log>.png."""
     from dataclasses import replace
 
-    from rtnav.envs.logs.drift import DriftConfig
-    from rtnav.log_outputs import load_model, replay_to_dir
-    from rtnav.log_replay import DEFAULT_REPLAY
+    from rtnav.envs.lidar_logs.drift import DriftConfig
+    from rtnav.logs.outputs import load_model, replay_to_dir
+    from rtnav.logs.replay import DEFAULT_REPLAY
 
     cfg = replace(
         DEFAULT_REPLAY, reader=_reader(fov, no_return), max_range=max_range,
         drift=DriftConfig(scale=drift_scale, seed=seed), window=window, neighbours=neighbours,
         nearest=nearest, chunk=chunk,
     )  # fmt: skip
-    from rtnav.reliability_checkpoint import LOG_CHECKPOINT
+    from rtnav.reliability.checkpoint import LOG_CHECKPOINT
 
     models = {"heuristic_standin": load_model("heuristic")} if heuristic else {}
     if log_model and LOG_CHECKPOINT.is_dir():

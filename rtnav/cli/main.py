@@ -24,6 +24,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     # Help texts are plain: "[go2] settings" and "[default: ...]" are text, not rich markup.
     rich_markup_mode=None,
+    context_settings={"help_option_names": ["-h", "--help"]},
 )
 app.add_typer(scene_cmd.app, name="scene")
 app.add_typer(episodes_cmd.app, name="episodes")
@@ -36,8 +37,20 @@ app.command("reproduce")(reproduce_cmd.reproduce_command)
 app.command("serve-policy")(serve_cmd.serve_policy_command)
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from rtnav import __version__
+
+        typer.echo(f"rtnav {__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
-def _main() -> None:
+def _main(
+    version: bool = typer.Option(
+        False, "--version", callback=_print_version, is_eager=True, help="print the version"
+    ),
+) -> None:
     """Batched round-trip VLN: scenes, episodes, evaluation and reliability tools."""
     from rtnav.compile_cache import enable_compilation_cache
 

@@ -66,7 +66,7 @@ def _seeds(text: str) -> tuple[int, ...]:
 
 def _checkpoint_dir(path: Path) -> Path:
     """A training run directory's checkpoint, or the checkpoint directory itself."""
-    from rtnav.train_reliability.train import CHECKPOINT_DIR
+    from rtnav.train_reliability.fit_model import CHECKPOINT_DIR
 
     return path / CHECKPOINT_DIR if (path / CHECKPOINT_DIR).is_dir() else path
 
@@ -120,7 +120,7 @@ def collect_logs_command(
 ) -> None:
     from dataclasses import replace
 
-    from rtnav.log_replay import DEFAULT_REPLAY
+    from rtnav.logs.replay import DEFAULT_REPLAY
     from rtnav.train_reliability.sim_logs import SimLogConfig, collect_sim_logs
 
     seed_list = _seeds(seeds)
@@ -165,8 +165,8 @@ def train_command(
     overwrite: bool = typer.Option(False, help="replace an existing checkpoint in --out"),
 ) -> None:
     """The command's help text is TRAIN_HELP."""
+    from rtnav.train_reliability.fit_model import load_config, train_from_file
     from rtnav.train_reliability.labels import HEADS
-    from rtnav.train_reliability.train import load_config, train_from_file
 
     overrides = {
         "test_families": _csv(test_families),
@@ -207,7 +207,7 @@ def _excluded(spec: str | None) -> list[str] | None:
     out: list[str] = []
     for name in _csv(spec):
         if name == "single-frame":
-            from rtnav.log_replay import history_columns
+            from rtnav.logs.replay import history_columns
 
             out += [c for c in history_columns() if c not in out]
         elif name not in out:
@@ -233,7 +233,7 @@ def eval_command(
 ) -> None:
     """The command's help text is EVAL_HELP."""
     from rtnav.train_reliability.anchor import MissingDependency, require_sklearn
-    from rtnav.train_reliability.evaluate import EVAL_TABLE, evaluate_run
+    from rtnav.train_reliability.held_out import EVAL_TABLE, evaluate_run
     from rtnav.train_reliability.rows import read_rows
 
     if bootstrap < 0:
@@ -268,8 +268,8 @@ def sweep_command(
     out: Path = typer.Option(Path("runs/reliability_sweep"), help="output directory"),
 ) -> None:
     """The command's help text is SWEEP_HELP."""
-    from rtnav.reliability import HeuristicReliability
-    from rtnav.reliability_checkpoint import load_default_reliability, load_reliability
+    from rtnav.reliability.checkpoint import load_default_reliability, load_reliability
+    from rtnav.reliability.guard import HeuristicReliability
     from rtnav.train_reliability.rows import read_rows
     from rtnav.train_reliability.sweep import parse_range, threshold_grid
     from rtnav.train_reliability.sweep_run import PARETO_PNG, SWEEP_TABLE, sweep_rows

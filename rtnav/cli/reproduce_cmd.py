@@ -56,8 +56,8 @@ def reproduce_command(
 
     from rtnav.reproduce import run_and_report
     from rtnav.reproduce.bodies import parse_bodies
-    from rtnav.reproduce.plan import StudyConfig
-    from rtnav.reproduce.plan import small as small_variant
+    from rtnav.reproduce.study_plan import StudyConfig
+    from rtnav.reproduce.study_plan import small as small_variant
 
     study = small_variant() if small else StudyConfig()
     changes = {

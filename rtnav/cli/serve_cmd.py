@@ -34,7 +34,7 @@ def serve_policy_command(
         from rtnav.policies.remote.serve import serve_policy
     except ImportError as err:
         fail(str(err))
-    from rtnav.policy_factory import make_policy
+    from rtnav.build import make_policy
 
     logging.basicConfig(
         level=logging.INFO if verbose else logging.WARNING,

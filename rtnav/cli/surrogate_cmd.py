@@ -64,9 +64,9 @@ def calibrate_command(
     ),
 ) -> None:
     """Calibrate the surrogate; the command's help text is CALIBRATE_HELP."""
+    from rtnav.evaluation.results import write_json
     from rtnav.policies.surrogate_params import DEFAULT_PARAMS_PATH
-    from rtnav.results import write_json
-    from rtnav.surrogate_calibration import CalibrationConfig, calibrate, provenance
+    from rtnav.reproduce.surrogate_calibration import CalibrationConfig, calibrate, provenance
 
     config = CalibrationConfig(
         family=family, episodes=episodes, seed=seed, budget=budget, candidate_ratio=candidate_ratio

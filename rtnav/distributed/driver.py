@@ -4,7 +4,7 @@
 
 1. Batches staged by an earlier run but not committed (the driver died) are committed now;
    staged copies of batches the manifest already holds clean are dropped.
-2. The batches not clean in the RunDir manifest are grouped into shards (rtnav.distributed.plan);
+2. The batches not clean in the RunDir manifest are grouped into shards (rtnav.distributed.shards);
    shards with nothing left are skipped, so a rerun does only what is missing.
 3. Each shard is one Ray task: on a GPU cluster `num_gpus=devices or 1` (a fresh process per
    task, Ray's default for GPU tasks, so CUDA_VISIBLE_DEVICES holds for JAX), otherwise
@@ -29,7 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rtnav.distributed import plan
+from rtnav.distributed import shards as plan
 from rtnav.distributed.staging import (
     attempts,
     commit_staged,
@@ -37,7 +37,7 @@ from rtnav.distributed.staging import (
     staged_batches,
 )
 from rtnav.distributed.worker import PolicySpec, WorkSpec, run_shard
-from rtnav.results import RunDir, write_json
+from rtnav.evaluation.results import RunDir, write_json
 
 SHARD_MANIFEST = "shards.json"
 
@@ -208,10 +208,10 @@ def eval_on_ray(
 
     from tqdm import tqdm
 
-    from rtnav import settings as settings_mod
+    from rtnav import build
 
     pools = PolicySpec.parse(node_servers or "")
-    resolved = dict(resolved, reliability_model=settings_mod.reliability_model(settings).name)
+    resolved = dict(resolved, reliability_model=build.reliability_model(settings).name)
     run_dir = RunDir(out, resolved, resume)
     bar = tqdm(unit="shard", desc="eval (ray)")
 

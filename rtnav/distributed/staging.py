@@ -1,6 +1,6 @@
 """Per-batch results of shard tasks in the shared run directory, and their commit.
 
-Layout under the run directory (beside the RunDir files, rtnav.results):
+Layout under the run directory (beside the RunDir files, rtnav.evaluation.results):
 
     staged/batch-NNNNN/episodes.parquet, steps.parquet, info.json
         one finished batch, written by a worker. The folder is filled under a temporary name
@@ -27,7 +27,7 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 
-from rtnav.results import RunDir, write_json, write_parquet
+from rtnav.evaluation.results import RunDir, write_json, write_parquet
 
 STAGED = "staged"
 SHARDS = "shards"

@@ -107,7 +107,7 @@ def node_settings(spec: WorkSpec, node: Sequence[str]):
 
 def build_policy(spec: WorkSpec, node: Sequence[str]):
     """(settings, policy) of a worker on `node`: the policy made here, from the spec."""
-    from rtnav.policy_factory import make_policy
+    from rtnav.build import make_policy
 
     s = node_settings(spec, node)
     return s, make_policy(s.policy, s)
@@ -120,15 +120,15 @@ _ENGINES: dict = {}
 
 
 def _engine(spec: WorkSpec, node: Sequence[str]):
-    from rtnav import settings as settings_mod
-    from rtnav.policy_factory import frame_provider
-    from rtnav.sharding import RowPlacement
+    from rtnav import build
+    from rtnav.build import frame_provider
+    from rtnav.evaluation.sharding import RowPlacement
 
     cached = _ENGINES.get(spec.key())
     if cached is not None:
         return cached, False
     s, policy = build_policy(spec, node)
-    engine = settings_mod.make_engine(s, policy)
+    engine = build.make_engine(s, policy)
     engine.frames = frame_provider(policy)
     engine.placement = RowPlacement.local(spec.devices)
     if policy.jittable:
@@ -141,8 +141,8 @@ def run_shard(spec: WorkSpec, shard: int, batches: list[tuple[int, list]], scene
     (by an earlier attempt) is skipped, each new one staged when it finishes. Returns what
     ran where: {"shard", "node", "pid", "ran", "skipped", "seconds"}."""
     from rtnav.compile_cache import enable_compilation_cache
-    from rtnav.configurations import resolve
-    from rtnav.runner import run_batch
+    from rtnav.evaluation.configurations import resolve
+    from rtnav.evaluation.runner import run_batch
 
     tic = time.perf_counter()
     names, pid = node_names(), os.getpid()

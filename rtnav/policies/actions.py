@@ -8,7 +8,6 @@ on the host; everything else is jittable on [B] arrays.
 
 from __future__ import annotations
 
-import math
 import re
 from dataclasses import dataclass
 from enum import IntEnum
@@ -17,6 +16,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from rtnav.protocol import CHUNK_SECONDS, FORWARD_SPEED, TURN_RATE
 from rtnav.reason_codes import Reason
 
 
@@ -40,11 +40,11 @@ MAX_CHUNKS = 3
 
 @dataclass(frozen=True)
 class VocabularyConfig:
-    """Execution of one action chunk (NaVILA defaults, PAPER.md "Protocol")."""
+    """Execution of one action chunk (NaVILA defaults, docs/method.md, "Protocol")."""
 
-    chunk_seconds: float = 0.5  # duration of one chunk, s
-    forward_speed: float = 0.5  # body vx while moving forward, m/s
-    turn_rate: float = math.pi / 6  # |wz| while turning, rad/s
+    chunk_seconds: float = CHUNK_SECONDS  # duration of one chunk, s
+    forward_speed: float = FORWARD_SPEED  # body vx while moving forward, m/s
+    turn_rate: float = TURN_RATE  # |wz| while turning, rad/s
 
     @property
     def forward_step(self) -> float:

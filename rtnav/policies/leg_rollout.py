@@ -19,11 +19,11 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from rtnav.envs.bodies.base import Body
+from rtnav.envs.bodies.body import Body
 from rtnav.envs.world import World
 from rtnav.policies import path_geometry as pg
 from rtnav.policies.actions import FORWARD, LEFT, STOP, bearing_class, chunk_command
-from rtnav.policies.base import Observation, Policy
+from rtnav.policies.policy import Observation, Policy
 
 
 @dataclass(frozen=True)
@@ -36,7 +36,7 @@ class RolloutConfig:
 
 
 @struct.dataclass
-class LegResult:
+class PolicyLegResult:
     """Outcome per row, leading axis B (trajectories [B, T, ...] with T = chunks)."""
 
     policy_state: Any
@@ -77,7 +77,7 @@ def path_hint(
 
 def make_leg_rollout(policy: Policy, body: Body, config: RolloutConfig | None = None):
     """Jitted fn(world, policy_state, starts [B, 3], path [B, W, 2], path_mask [B, W],
-    phase [B] int32, hints_on [B] bool, key) -> LegResult. The body starts at rest at
+    phase [B] int32, hints_on [B] bool, key) -> PolicyLegResult. The body starts at rest at
     `starts` (x, y, yaw); the goal is the path's end."""
     if not policy.jittable:
         raise ValueError(f"policy {policy.name!r} is not jittable")
@@ -92,7 +92,7 @@ def make_leg_rollout(policy: Policy, body: Body, config: RolloutConfig | None = 
         phase: jax.Array,
         hints_on: jax.Array,
         key: jax.Array,
-    ) -> LegResult:
+    ) -> PolicyLegResult:
         b = path.shape[0]
         line = pg.polyline(path, path_mask)
         goal = pg.point_at(line, line.total)
@@ -150,7 +150,7 @@ def make_leg_rollout(policy: Policy, body: Body, config: RolloutConfig | None = 
         )
         carry, (poses, kinds) = jax.lax.scan(tick, carry, jnp.arange(cfg.chunks))
         pstate, bstate, _, _, n_dec, stopped, _ = carry
-        return LegResult(
+        return PolicyLegResult(
             policy_state=pstate,
             final_pose=body.pose(bstate),
             stopped=stopped,

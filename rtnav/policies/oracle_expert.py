@@ -17,11 +17,11 @@ from flax import struct
 
 from rtnav.policies import path_geometry as pg
 from rtnav.policies.actions import DEFAULT_VOCABULARY, MAX_CHUNKS, STOP, action_toward
-from rtnav.policies.base import Action, Observation
+from rtnav.policies.policy import Action, Observation
 
 
 @dataclass(frozen=True)
-class OracleConfig:
+class ExpertConfig:
     """Oracle expert parameters."""
 
     lookahead: float = 0.8  # m along the path ahead of the progress point
@@ -32,9 +32,9 @@ class OracleConfig:
     def __post_init__(self) -> None:
         for name in ("lookahead", "stop_radius", "search_ahead"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"OracleConfig.{name} must be > 0, got {getattr(self, name)}")
+                raise ValueError(f"ExpertConfig.{name} must be > 0, got {getattr(self, name)}")
         if not 0 < self.turn_deg < 180:
-            raise ValueError(f"OracleConfig.turn_deg must be in (0, 180), got {self.turn_deg}")
+            raise ValueError(f"ExpertConfig.turn_deg must be in (0, 180), got {self.turn_deg}")
 
 
 @struct.dataclass
@@ -58,8 +58,8 @@ class OracleExpert:
     jittable = True
     needs_rgb = False
 
-    def __init__(self, config: OracleConfig | None = None):
-        self.config = config or OracleConfig()
+    def __init__(self, config: ExpertConfig | None = None):
+        self.config = config or ExpertConfig()
 
     def init(self, batch: int, key: jax.Array) -> OracleState:
         del key  # deterministic

@@ -42,8 +42,8 @@ from rtnav.policies.actions import (
     turn_chunks,
     wrap_angle,
 )
-from rtnav.policies.base import RETURN, Action, Observation
 from rtnav.policies.oracle_expert import forward_chunks
+from rtnav.policies.policy import RETURN, Action, Observation
 from rtnav.policies.surrogate_errors import (
     ErrorEpisodes,
     SurrogateMode,

@@ -18,12 +18,12 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from rtnav.configurations import ESTIMATE_NONE, ESTIMATE_ONLINE
+from rtnav.evaluation.configurations import ESTIMATE_NONE, ESTIMATE_ONLINE
+from rtnav.evaluation.results import write_json
+from rtnav.reliability.guard import PAPER_THRESHOLDS
 from rtnav.reproduce import bootstrap, decision_tables, tables
 from rtnav.reproduce import paper_figures as paper
-from rtnav.reproduce.plan import PAPER_THRESHOLDS
 from rtnav.reproduce.study import COHORTS, STUDY
-from rtnav.results import write_json
 
 TABLES = "tables.json"
 

@@ -8,11 +8,11 @@ import importlib
 from dataclasses import dataclass
 from typing import Any
 
-from rtnav.envs.bodies.base import Body
+from rtnav.envs.bodies.body import Body
 
 BODIES: dict[str, tuple[str, str]] = {
     "kinematic": ("rtnav.envs.bodies.kinematic", "KinematicBody"),
-    "go2": ("rtnav.envs.bodies.go2", "Go2Body"),
+    "go2": ("rtnav.envs.bodies.go2_body", "Go2Body"),
 }
 """name -> (module, class). The kinematic body takes the settings' `kinematic` table; other
 bodies are built with their own defaults."""

@@ -1,4 +1,4 @@
-"""The study's decision-level tables from the main run's decision table (rtnav.leg_tables
+"""The study's decision-level tables from the main run's decision table (rtnav.evaluation.leg_tables
 LOG_FIELDS, one row per decision, Return rows only): the arbiter outcome table (the paper's
 Table II: Oracle / online / online-authorised), reason-code shares, post-hoc override
 correctness, reliability diagrams and the guard-threshold sweep.
@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from rtnav import calibration_metrics, metrics
+from rtnav.evaluation import metrics
+from rtnav.interfaces.arbiter import DEFAULT_ARBITER
 from rtnav.policies.actions import bearing_class
 from rtnav.reason_codes import Reason
+from rtnav.reliability import calibration_metrics
+from rtnav.reliability.guard import BEARING_BAD_DEG, DISTANCE_BAD_M
 
-BEARING_TOLERANCE_DEG = 30.0  # PAPER.md "Reliability model": bearing bad beyond 30 deg
-DISTANCE_TOLERANCE_M = 0.5  # distance bad beyond 0.5 m; pose bad if either
-FORWARD_DEG = 15.0  # the arbiter's forward class (rtnav.action_arbiter defaults)
+FORWARD_DEG = DEFAULT_ARBITER.forward_deg  # the arbiter's forward class
 
 NOT_AUTHORISED = (Reason.ARB_OFF, Reason.ARB_WITHHELD, Reason.ARB_TOO_CLOSE)
 """Arbiter codes outside the paper's "online (authorised)" column: no authorised bearing
@@ -145,8 +146,8 @@ def reliability_labels(steps: dict[str, np.ndarray], sel: np.ndarray) -> dict[st
     b, tb = steps["bearing"][sel].astype(np.float64), steps["true_bearing"][sel].astype(np.float64)
     d = steps["distance"][sel].astype(np.float64)
     td = steps["true_distance"][sel].astype(np.float64)
-    good_b = np.abs(np.degrees(_wrap(b - tb))) <= BEARING_TOLERANCE_DEG
-    good_d = np.abs(d - td) <= DISTANCE_TOLERANCE_M
+    good_b = np.abs(np.degrees(_wrap(b - tb))) <= BEARING_BAD_DEG
+    good_d = np.abs(d - td) <= DISTANCE_BAD_M
     finite = np.isfinite(b) & np.isfinite(tb) & np.isfinite(d) & np.isfinite(td)
     out = {}
     for head, good in (("pose", good_b & good_d), ("bearing", good_b), ("distance", good_d)):
@@ -158,7 +159,8 @@ def reliability_labels(steps: dict[str, np.ndarray], sel: np.ndarray) -> dict[st
 
 def reliability(steps: dict[str, np.ndarray], names: list[str], bins: int = 10) -> dict:
     """Per online-estimate configuration and head: decisions scored, share good, AUROC, Brier,
-    ECE and the reliability diagram (rtnav.calibration_metrics) of r_head against good."""
+    ECE and the reliability diagram (rtnav.reliability.calibration_metrics) of r_head against
+    good."""
     out = {}
     for name in names:
         heads = {}

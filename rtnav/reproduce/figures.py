@@ -17,7 +17,7 @@ from matplotlib.patches import Polygon  # noqa: E402
 
 from rtnav.envs.scenes import make_scene  # noqa: E402
 from rtnav.envs.scenes.scene import FURNITURE, WALL, Scene  # noqa: E402
-from rtnav.metrics import SUCCESS_RADIUS  # noqa: E402
+from rtnav.evaluation.metrics import SUCCESS_RADIUS  # noqa: E402
 from rtnav.reproduce import paper_figures as paper  # noqa: E402
 from rtnav.reproduce.decision_tables import anchor_positions, return_path  # noqa: E402
 from rtnav.viz.scene_view import box_corners  # noqa: E402

@@ -1,6 +1,6 @@
 """The paper's published figures that the reproduction report sets beside its own, written once.
 
-Source: ../shared/PAPER.md "Headline results" (M50, conditional on Outbound success) and the
+Source: docs/method.md "Headline results" (M50, conditional on Outbound success) and the
 paper's results section (Table I "Conditional Return results on M50", Table II "Arbiter outcomes
 over Return decisions", Sec. "Continuous Return Introduces an Execution Deficit", Sec. "Online
 Reliability Deficit", Sec. "Alternative Controller: Geometry-Only Route Following"). Rates are
@@ -28,7 +28,7 @@ class PaperRow:
     compared_with: str | None
 
 
-TABLE_ONE_SOURCE = 'PAPER.md "Headline results"; paper Table I (tab:main_results)'
+TABLE_ONE_SOURCE = 'docs/method.md, "Headline results"; paper Table I (tab:main_results)'
 TABLE_ONE: tuple[PaperRow, ...] = (
     PaperRow("language_only", 50, 24.0, 22.0, 11, 25.8, None, None),
     PaperRow("oracle_hint", 43, 39.5, 37.2, 16, 38.7, 0.180, "language_only"),
@@ -67,7 +67,7 @@ CONTRASTS: tuple[PaperContrast, ...] = (
     PaperContrast("language_only", "geometry_only", 46, 17.4, 23.9, 0.648),
 )
 
-ONE_WAY_SOURCE = 'PAPER.md "Headline results"; paper Sec. "Continuous Return Introduces ..."'
+ONE_WAY_SOURCE = 'docs/method.md, "Headline results"; paper Sec. "Continuous Return Introduces ..."'
 STANDALONE_SUCCESSES = 20  # of 50 reverse routes run as standalone one-way episodes
 STANDALONE_SR = 40.0
 RETURN_LANGUAGE_ONLY_SR = 22.0  # 11/50, the same routes as the Return leg
@@ -107,14 +107,14 @@ ONLINE_FAILURES_ACCEPTED_STOP = 18  # failed Returns ending on an accepted STOP 
 ORACLE_HINT_FAILURE_MEDIAN_M = 5.37
 WIDER_RUN_ONLINE_SR = 46.2  # their 100-episode run
 
-RELIABILITY_SOURCE = 'PAPER.md "Reliability model" (offline, one row per ICP candidate)'
+RELIABILITY_SOURCE = 'docs/method.md, "Reliability model" (offline, one row per ICP candidate)'
 RELIABILITY = {  # head -> (AUROC, Brier, ECE)
     "bearing": (0.914, 0.113, 0.013),
     "distance": (0.969, 0.059, 0.015),
     "pose": (0.985, 0.039, 0.008),
 }
 
-SETUP_SOURCE = 'PAPER.md "Headline results"'
+SETUP_SOURCE = 'docs/method.md, "Headline results"'
 SETUP = (
     "Isaac Sim with Matterport3D scenes, NaVILA (8-bit) as the policy, a simulated Unitree Go2 "
     "with its locomotion policy, one episode at a time (~45 h for 100 episodes on one RTX 4090)"

@@ -40,7 +40,7 @@ SETUP_TEXT = {
         "noise in MuJoCo MJX), where the paper ran a simulated Unitree Go2 with a locomotion "
         "policy; legged contact, slip and gait effects are absent from these rows."
     ),
-    "go2": "Body: the simulated Go2 of rtnav.envs.bodies.go2.",
+    "go2": "Body: the simulated Go2 of rtnav.envs.bodies.go2_body.",
     "fork": (
         "Outbound fork: every configuration's Return starts from the identical Outbound end "
         "state, so the Outbound column is the same for every row and paired tests use every "

@@ -2,8 +2,8 @@
 of the plan (Table I rows and the guard-threshold sweep, all returning from the same Outbound)
 and one one-way run.
 
-The one-way run is rtnav.runner.run with the cohort's reverse episodes and the pilot episodes
-under the single one-way configuration (language-only): a reverse episode's Outbound leg IS
+The one-way run is rtnav.evaluation.runner.run with the cohort's reverse episodes and the pilot
+episodes under the single one-way configuration (language-only): a reverse episode's Outbound leg IS
 the standalone one-way run of that route (it starts from the reverse episode's start, with its
 instruction, without a preceding Outbound or route memory), and the report reads only its
 Outbound columns; the Return legs the runner adds to them are not used. A pilot episode's
@@ -13,9 +13,9 @@ legs could be skipped.)
 Layout of `out/`:
     study.json        plan, resolved configurations (and the names not available), bodies,
                       settings, environment, timings
-    cohorts.json      how the cohort and the pilot were chosen (rtnav.reproduce.cohorts)
-    <body>/main/      rtnav.results.RunDir of the batched run
-    <body>/oneway/    rtnav.results.RunDir of the one-way run
+    cohorts.json      how the cohort and the pilot were chosen (rtnav.reproduce.study_cohorts)
+    <body>/main/      rtnav.evaluation.results.RunDir of the batched run
+    <body>/oneway/    rtnav.evaluation.results.RunDir of the one-way run
 """
 
 from __future__ import annotations
@@ -26,13 +26,14 @@ from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
+from rtnav import build
 from rtnav import settings as settings_mod
+from rtnav.evaluation.results import RunDir, write_json
+from rtnav.evaluation.runner import Engine, RunnerConfig, run
 from rtnav.reproduce.bodies import make_body
-from rtnav.reproduce.cohorts import StudyCohorts, build_cohorts
 from rtnav.reproduce.environment import environment
-from rtnav.reproduce.plan import Resolved, StudyConfig, resolve_one, resolve_plan
-from rtnav.results import RunDir, write_json
-from rtnav.runner import Engine, RunnerConfig, run
+from rtnav.reproduce.study_cohorts import StudyCohorts, build_cohorts
+from rtnav.reproduce.study_plan import Resolved, StudyConfig, resolve_one, resolve_plan
 
 STUDY = "study.json"
 COHORTS = "cohorts.json"
@@ -67,7 +68,7 @@ def settings_record(s: settings_mod.EvalSettings) -> dict:
 
 def body_engine(s: settings_mod.EvalSettings, body) -> Engine:
     """The runner's engine of the settings with `body` (fresh compile caches)."""
-    engine = settings_mod.make_engine(s, make_policy(s.policy), s.runner)
+    engine = build.make_engine(s, make_policy(s.policy), s.runner)
     return replace(engine, body=body, _blocks={}, _host_steps={}, _placed={}, _start=None)
 
 

@@ -1,10 +1,11 @@
-"""The study's episode-level tables from the runs' episode tables (rtnav.leg_tables columns):
+"""The study's episode-level tables from the runs' episode tables (rtnav.evaluation.leg_tables
+columns):
 Table I with paired-bootstrap CIs, SR on the all-configuration common subset and exact McNemar
 p against a partner row; the continuous-Return deficit (standalone one-way vs Return on the
 same routes, paired) and the pilot pool; failure distances.
 
-Every statistic leaves out infrastructure failures (rtnav.metrics). Rates are fractions; CIs
-are (lo, hi) fractions from rtnav.reproduce.bootstrap. With the Outbound fork every
+Every statistic leaves out infrastructure failures (rtnav.evaluation.metrics). Rates are fractions;
+CIs are (lo, hi) fractions from rtnav.reproduce.bootstrap. With the Outbound fork every
 configuration of an episode shares its Outbound, so paired tests use every episode whose
 Outbound succeeded.
 """
@@ -15,7 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rtnav import metrics, protocol
+from rtnav import protocol
+from rtnav.evaluation import metrics
 from rtnav.protocol import END_BUDGET, END_MOTIONLESS, END_STOP
 from rtnav.reproduce import bootstrap
 

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from rtnav.envs.logs import se2
-from rtnav.envs.logs.carmen import read_carmen
-from rtnav.envs.logs.carmen_write import write_carmen
-from rtnav.envs.logs.drift import (
+from rtnav.envs.lidar_logs import se2
+from rtnav.envs.lidar_logs.carmen import read_carmen
+from rtnav.envs.lidar_logs.carmen_write import write_carmen
+from rtnav.envs.lidar_logs.drift import (
     RANDOM_WALK,
     RECORDED,
     DriftConfig,

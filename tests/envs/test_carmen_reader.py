@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from rtnav.envs.lidar import LidarConfig
-from rtnav.envs.logs.carmen import CarmenFormatError, ReaderConfig, read_carmen
-from rtnav.envs.logs.carmen_write import write_carmen
-from rtnav.envs.logs.sensor import scan_points
+from rtnav.envs.lidar_logs.carmen import CarmenFormatError, ReaderConfig, read_carmen
+from rtnav.envs.lidar_logs.carmen_write import write_carmen
+from rtnav.envs.lidar_logs.sensor import scan_points
 
 
 def _random_log(rng, n_scans=6, beams=12):

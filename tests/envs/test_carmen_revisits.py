@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rtnav.envs.logs.revisits import (
+from rtnav.envs.lidar_logs.revisits import (
     OBLIQUE,
     REVERSE,
     SAME,

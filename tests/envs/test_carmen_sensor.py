@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from rtnav.envs import lidar
-from rtnav.envs.logs.carmen import ReaderConfig, read_carmen
-from rtnav.envs.logs.carmen_write import write_carmen
-from rtnav.envs.logs.sensor import scan_points, sensor_config
+from rtnav.envs.lidar_logs.carmen import ReaderConfig, read_carmen
+from rtnav.envs.lidar_logs.carmen_write import write_carmen
+from rtnav.envs.lidar_logs.sensor import scan_points, sensor_config
 from tests.envs.ray_reference import ray_boxes
 from tests.envs.scene_fixtures import free_poses
 

@@ -15,15 +15,7 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from rtnav.envs.scenes import (
-    COLUMN,
-    FAMILIES,
-    FURNITURE,
-    WALL,
-    Scene,
-    make_scene,
-    max_boxes,
-)
+from rtnav.envs.scenes import COLUMN, FAMILIES, FURNITURE, WALL, Scene, make_scene, max_boxes
 
 SEEDS = (0, 1, 2)
 RADIUS = 0.30  # robot radius, metres
@@ -339,7 +331,7 @@ def test_cluttered_denser_than_office(scenes):
 def _box_room(furniture_x: float | None, split_wall: bool):
     """A 6 x 4 m walled room, optionally with a shelf or a wall across it at x = 3 m."""
     from rtnav.envs.scenes.config import DEFAULT_CONFIG
-    from rtnav.envs.scenes.plan import PlanBuilder
+    from rtnav.envs.scenes.floor_plan import PlanBuilder
 
     plan = PlanBuilder("office", 0, 16, DEFAULT_CONFIG)
     plan.bounds = (-0.1, -0.1, 6.1, 4.1)
@@ -357,7 +349,7 @@ def _box_room(furniture_x: float | None, split_wall: bool):
 
 def test_assemble_removes_cutting_furniture_and_rejects_cutting_walls():
     from rtnav.envs.scenes.assemble import assemble
-    from rtnav.envs.scenes.plan import LayoutError
+    from rtnav.envs.scenes.floor_plan import LayoutError
 
     scene = assemble(_box_room(3.0, False))
     assert [lm.name for lm in scene.landmarks] == ["armchair"]  # the shelf went, not the chair

@@ -7,8 +7,8 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-from rtnav import route_belief as rb
-from rtnav import route_memory as rm
+from rtnav.memory import route_memory as rm
+from rtnav.tracking import belief as rb
 
 
 def straight(b: int, k: int, counts, gaps=None) -> rm.RouteMemory:

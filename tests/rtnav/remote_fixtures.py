@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rtnav.policies.base import Observation
+from rtnav.policies.policy import Observation
 
 
 def observation(b: int, leg_step: int = 0, phase: int = 0, yaw=None) -> Observation:

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rtnav.results import RunDir
+from rtnav.evaluation.results import RunDir
 
 TINY_TOML = """\
 [runner]

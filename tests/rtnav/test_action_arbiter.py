@@ -1,5 +1,5 @@
-"""Hint-action arbiter (D2): every branch and code from PAPER.md "Interfaces", the STOP defect,
-the corridor against an independent polygon test, jit and batching."""
+"""Hint-action arbiter (D2): every branch and code from docs/method.md, "Interfaces", the STOP
+defect, the corridor against an independent polygon test, jit and batching."""
 
 import jax
 import jax.numpy as jnp
@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from matplotlib.path import Path
 
-from rtnav.action_arbiter import (
+from rtnav.interfaces.arbiter import (
     ArbiterConfig,
     arbitrate,
     corridor_blocked,

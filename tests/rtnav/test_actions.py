@@ -1,4 +1,5 @@
-"""NaVILA action vocabulary: parser, formatter and array helpers against PAPER.md "Protocol"."""
+"""NaVILA action vocabulary: parser, formatter and array helpers against docs/method.md,
+"Protocol"."""
 
 import math
 
@@ -127,7 +128,7 @@ def test_bad_parser_input():
 
 
 def test_chunk_command_and_displacement_match_the_protocol():
-    # PAPER.md: forward = 0.5 m/s, turns = pi/6 rad/s, 0.5 s per chunk.
+    # docs/method.md: forward = 0.5 m/s, turns = pi/6 rad/s, 0.5 s per chunk.
     kind = jnp.array([FORWARD, LEFT, RIGHT, STOP, FORWARD, LEFT])
     chunks = jnp.array([3, 2, 1, 0, 1, 3])
     cmd = np.asarray(chunk_command(kind))

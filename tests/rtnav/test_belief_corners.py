@@ -12,8 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rtnav import route_belief as rb
 from rtnav.kernels import pose2d
+from rtnav.tracking import belief as rb
 from tests.rtnav.belief_memories import straight
 
 OLD = rb.BeliefConfig(floor=0.0, progress_on_arrival_edge=False)

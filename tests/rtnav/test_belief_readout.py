@@ -1,5 +1,5 @@
-"""Belief read-out (rtnav.belief_readout.to_estimate_fields): the target's geometry from its
-own registration, the target by the Oracle's progress rule, its hysteresis and its reach."""
+"""Belief read-out (rtnav.tracking.belief_readout.to_estimate_fields): the target's geometry from
+its own registration, the target by the Oracle's progress rule, its hysteresis and its reach."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rtnav import belief_readout as br
-from rtnav import route_belief as rb
+from rtnav.tracking import belief as rb
+from rtnav.tracking import belief_readout as br
 from tests.rtnav.belief_memories import facing_home, straight
 
 correct = jax.jit(rb.correct_offsets)

@@ -7,13 +7,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rtnav import configurations
-from rtnav.belief_config import BELIEF_COLUMNS
-from rtnav.episode_pool import episode_pool
+from rtnav.build import make_engine
+from rtnav.evaluation import configurations
+from rtnav.evaluation.episode_pool import episode_pool
+from rtnav.evaluation.runner import RunnerConfig, run_batch
 from rtnav.policies.oracle_expert import OracleExpert
 from rtnav.reason_codes import family_of, name_of
-from rtnav.runner import RunnerConfig, run_batch
-from rtnav.settings import EvalSettings, make_engine
+from rtnav.settings import EvalSettings
+from rtnav.tracking.belief_config import BELIEF_COLUMNS
 from tests.rtnav.table_digest import check_pin
 
 CONFIGS = configurations.resolve("full_oracle,online,online_belief")

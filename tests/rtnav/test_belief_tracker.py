@@ -12,15 +12,18 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rtnav import belief_tracker, configurations, decision, edge_refinement, route_oracle
-from rtnav import odometry as odo
-from rtnav import route_memory as rm
-from rtnav.belief_config import BELIEF_COLUMNS
-from rtnav.configurations import GATE_JOINT, GATE_NONE, GATE_PER_COMPONENT
+from rtnav.evaluation import configurations
+from rtnav.evaluation.configurations import GATE_JOINT, GATE_NONE, GATE_PER_COMPONENT
+from rtnav.interfaces import decision
 from rtnav.kernels.voxel import voxel_downsample
+from rtnav.memory import odometry as odo
+from rtnav.memory import route_memory as rm
 from rtnav.policies.actions import chunk_command
-from rtnav.reliability import GuardConfig, GuardReason, belief_guard
-from rtnav.route_estimate import TrackOutcome
+from rtnav.reliability.guard import GuardConfig, GuardReason, belief_guard
+from rtnav.tracking import belief_tracker, edge_refinement
+from rtnav.tracking import oracle as route_oracle
+from rtnav.tracking.belief_config import BELIEF_COLUMNS
+from rtnav.tracking.estimate import TrackOutcome
 from tests.rtnav.test_route_tracker import CFG, MEMORY, ROUTES, B, office_rows, simulate, wrap_deg
 
 GATE = BELIEF_COLUMNS.index("belief_gate")

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rtnav import calibration_metrics as cm
+from rtnav.reliability import calibration_metrics as cm
 
 sklearn_metrics = pytest.importorskip("sklearn.metrics")
 

@@ -1,4 +1,4 @@
-"""Memory edges measured from the anchors' scans (rtnav.edge_refinement): the chaining and
+"""Memory edges measured from the anchors' scans (rtnav.tracking.edge_refinement): the chaining and
 distance rules against NumPy, and the measurement on Outbound memories recorded in procedural
 offices (the route-tracker scenario kit's ray caster) where the robot was held still while its
 odometry went on counting, against the anchors' simulator poses. The belief tracker's use of
@@ -11,10 +11,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rtnav import belief_tracker, edge_refinement, route_tracker
-from rtnav import odometry as odo
-from rtnav import route_memory as rm
+from rtnav.memory import odometry as odo
+from rtnav.memory import route_memory as rm
 from rtnav.policies.actions import chunk_command
+from rtnav.tracking import belief_tracker, edge_refinement, paper_tracker
 from tests.rtnav.test_route_tracker import (
     CFG,
     MEMORY,
@@ -206,7 +206,7 @@ def test_chunked_measurement_matches_registering_every_slot(stuck):
 @pytest.mark.slow
 def test_the_belief_tracker_measures_the_edges_once_at_its_first_decision(stuck, refine):
     odom = odo.init_odometry(B).replace(pose=stuck.pose[np.arange(B), stuck.count - 1])
-    state = route_tracker.init_tracker(stuck, odom, jnp.ones(B, bool), CFG)
+    state = paper_tracker.init_tracker(stuck, odom, jnp.ones(B, bool), CFG)
     scan = stuck.points[np.arange(B), stuck.count - 1]
     mask = stuck.mask[np.arange(B), stuck.count - 1]
     track = jax.jit(lambda s: belief_tracker.track(s, stuck, odom, scan, mask, CFG))

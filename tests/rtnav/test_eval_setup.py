@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 from scipy.stats import binomtest
 
-from rtnav import configurations as C
-from rtnav import report, settings
+from rtnav import settings
+from rtnav.evaluation import configurations as C
+from rtnav.evaluation import table1
 
 
 def test_paper_rows_resolve_with_their_interfaces():
@@ -74,13 +75,13 @@ def test_table_one_counts_and_paired_p_values():
         "return_arrival": np.concatenate([a, b[::-1]]),
         "return_distance": np.ones(2 * n),
     }
-    rows = report.table_one(eps, ["a", "b"])
+    rows = table1.table_one(eps, ["a", "b"])
     assert rows[0]["outbound"] == rows[1]["outbound"] == int(out.sum())
     assert rows[1]["successes"] == int((b & out).sum())
     only_a, only_b = int((a & ~b & out).sum()), int((~a & b & out).sum())
     expect = binomtest(only_b, only_a + only_b, 0.5).pvalue if only_a + only_b else 1.0
     assert rows[1]["p_vs_previous"] == pytest.approx(expect)
-    assert "| b |" in report.format_table(rows)
+    assert "| b |" in table1.format_table(rows)
 
 
 @pytest.mark.parametrize(
@@ -145,8 +146,8 @@ def test_field_overrides_make_ablation_rows():
 
 
 def test_remote_policy_from_settings():
+    from rtnav.build import frame_provider, make_policy
     from rtnav.envs.render import RgbFrames
-    from rtnav.policy_factory import frame_provider, make_policy
 
     s = settings.load(
         None,

@@ -11,18 +11,18 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from rtnav import calibration_metrics as cm
 from rtnav.cli.logs_cmd import LOG_MODEL
 from rtnav.cli.main import app
-from rtnav.envs.logs.carmen_write import write_carmen
-from rtnav.envs.logs.drift import DriftConfig
-from rtnav.envs.logs.revisits import OBLIQUE, REVERSE, SAME
+from rtnav.envs.lidar_logs.carmen_write import write_carmen
+from rtnav.envs.lidar_logs.drift import DriftConfig
+from rtnav.envs.lidar_logs.revisits import OBLIQUE, REVERSE, SAME
 from rtnav.kernels import pose2d
-from rtnav.log_replay import DEFAULT_REPLAY, candidate_window, feature_names, replay_log
-from rtnav.logs_report import summarise
-from rtnav.reliability import HeuristicReliability, column
-from rtnav.tracker_config import DEFAULT_TRACKER
-from rtnav.tracker_features import decision_names
+from rtnav.logs.replay import DEFAULT_REPLAY, candidate_window, feature_names, replay_log
+from rtnav.logs.summary import summarise
+from rtnav.reliability import calibration_metrics as cm
+from rtnav.reliability.guard import HeuristicReliability, column
+from rtnav.tracking.tracker_config import DEFAULT_TRACKER
+from rtnav.tracking.tracker_features import decision_names
 from tests.envs.ray_reference import ray_boxes
 
 STEP = 0.5  # m between scans
@@ -220,10 +220,12 @@ def test_cli_replay_and_info(tmp_path, sim_log, exact):
 
 
 def test_load_model_specs():
-    from rtnav.log_outputs import load_model
+    from rtnav.logs.outputs import load_model
 
     assert isinstance(load_model("heuristic"), HeuristicReliability)
-    assert isinstance(load_model("rtnav.reliability:HeuristicReliability"), HeuristicReliability)
+    assert isinstance(
+        load_model("rtnav.reliability.guard:HeuristicReliability"), HeuristicReliability
+    )
     assert load_model("tests.rtnav.test_log_replay:ConfidenceModel").name == "confidence"
     with pytest.raises(ValueError, match="module:attribute"):
         load_model("no_colon")
@@ -268,7 +270,7 @@ def test_nearest_window_replay_relocalises_and_targets_a_neighbour(exact, sim_lo
 def test_history_columns_are_exactly_the_undefined_ones(exact):
     """history_columns() names the decision columns a replayed attempt leaves NaN, and only
     those (so a model trained without them sees fully defined inputs on a log)."""
-    from rtnav.log_replay import history_columns
+    from rtnav.logs.replay import history_columns
 
     names = list(exact.feature_names)
     hist = set(history_columns())

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from rtnav.metrics import (
+from rtnav.evaluation.metrics import (
     dtw,
     format_reason_table,
     leg_arrival,

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rtnav import odometry as odo
+from rtnav.memory import odometry as odo
 
 
 def hand_integrate(v, seconds, dt=0.02, pose=(0.0, 0.0, 0.0)):

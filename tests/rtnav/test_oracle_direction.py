@@ -7,11 +7,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rtnav import configurations
-from rtnav.cohort import selected_pool
+from rtnav.build import make_engine
+from rtnav.evaluation import configurations
+from rtnav.evaluation.cohort import selected_pool
+from rtnav.evaluation.runner import RunnerConfig, run_batch
 from rtnav.policies.surrogate import SurrogatePolicy
-from rtnav.runner import RunnerConfig, run_batch
-from rtnav.settings import EvalSettings, make_engine
+from rtnav.settings import EvalSettings
 
 EPISODES = 12
 

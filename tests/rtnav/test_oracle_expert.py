@@ -17,9 +17,9 @@ from rtnav.envs.scenes import make_scene
 from rtnav.envs.world import build_world
 from rtnav.policies import path_geometry as pg
 from rtnav.policies.actions import FORWARD, LEFT, RIGHT, STOP
-from rtnav.policies.base import OUTBOUND, Observation
 from rtnav.policies.leg_rollout import RolloutConfig, make_leg_rollout, pad_paths
-from rtnav.policies.oracle_expert import OracleConfig, OracleExpert
+from rtnav.policies.oracle_expert import ExpertConfig, OracleExpert
+from rtnav.policies.policy import OUTBOUND, Observation
 
 
 def obs_for(path, mask, pose, goal=None) -> Observation:
@@ -174,9 +174,9 @@ def test_reset_touches_only_masked_rows(oracle_act):
 
 def test_bad_config_rejected():
     with pytest.raises(ValueError, match="lookahead"):
-        OracleConfig(lookahead=0.0)
+        ExpertConfig(lookahead=0.0)
     with pytest.raises(ValueError, match="turn_deg"):
-        OracleConfig(turn_deg=200.0)
+        ExpertConfig(turn_deg=200.0)
 
 
 # ----------------------------------------------------------------------------- closed loop

@@ -53,7 +53,7 @@ def _ask_servers(spec: WorkSpec):
     import numpy as np
 
     from rtnav.distributed.worker import build_policy, node_names
-    from rtnav.policies.base import Observation
+    from rtnav.policies.policy import Observation
 
     b = 2
     z = np.zeros((b,), np.float32)

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from rtnav.distributed import plan
+from rtnav.distributed import shards as plan
 from rtnav.distributed.driver import settle_staged
 from rtnav.distributed.staging import (
     attempts,
@@ -19,7 +19,7 @@ from rtnav.distributed.staging import (
     staged_dir,
 )
 from rtnav.distributed.worker import PolicySpec, WorkSpec, node_settings
-from rtnav.results import RunDir
+from rtnav.evaluation.results import RunDir
 
 
 def _tables(batch: int, n: int = 3):

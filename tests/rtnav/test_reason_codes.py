@@ -62,8 +62,8 @@ def test_unknown_codes_and_families_raise():
 def test_tracker_and_guard_codes_mirror_their_enums():
     from rtnav.policies.remote.reasons import RemoteReason
     from rtnav.reason_codes import Reason
-    from rtnav.reliability import GuardReason
-    from rtnav.route_estimate import TrackOutcome
+    from rtnav.reliability.guard import GuardReason
+    from rtnav.tracking.estimate import TrackOutcome
 
     pairs = ((TrackOutcome, "TRACK_"), (GuardReason, "GUARD_"), (RemoteReason, "REMOTE_"))
     for enum, prefix in pairs:

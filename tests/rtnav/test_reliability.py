@@ -9,8 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rtnav import reliability as rel
-from rtnav.reliability import GATE_JOINT, GATE_NONE, GATE_PER_COMPONENT, GuardReason
+from rtnav.reliability import guard as rel
+from rtnav.reliability.guard import GATE_JOINT, GATE_NONE, GATE_PER_COMPONENT, GuardReason
 
 OPS = ("promotion", "hint", "override", "force_stop", "stop_veto")
 # Which component each operation needs under GATE_PER_COMPONENT (pose, bearing, distance).

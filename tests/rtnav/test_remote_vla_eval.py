@@ -18,8 +18,8 @@ from vla_eval.protocol import messages as m  # noqa: E402
 
 from rtnav.cli.main import app  # noqa: E402
 from rtnav.policies.actions import LEFT, RIGHT, check_actions, format_action  # noqa: E402
-from rtnav.policies.base import Action  # noqa: E402
 from rtnav.policies.oracle_expert import OracleExpert  # noqa: E402
+from rtnav.policies.policy import Action  # noqa: E402
 from rtnav.policies.remote.pool import PoolConfig  # noqa: E402
 from rtnav.policies.remote.reasons import RemoteReason  # noqa: E402
 from rtnav.policies.remote.remote_policy import RemoteConfig, RemotePolicy  # noqa: E402

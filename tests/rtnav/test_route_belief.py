@@ -14,8 +14,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.stats import norm, truncnorm
 
-from rtnav import belief_readout as br
-from rtnav import route_belief as rb
+from rtnav.tracking import belief as rb
+from rtnav.tracking import belief_readout as br
 from tests.rtnav.belief_memories import facing_home, straight
 
 CFG = rb.BeliefConfig()

@@ -8,15 +8,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rtnav.policies.actions import FORWARD, LEFT, RIGHT, STOP
-from rtnav.reason_codes import Reason, codes_of
-from rtnav.route_follower import (
+from rtnav.interfaces.follower import (
     FollowerConfig,
     FollowerState,
     follow,
     init_state,
     reversed_polyline,
 )
+from rtnav.policies.actions import FORWARD, LEFT, RIGHT, STOP
+from rtnav.reason_codes import Reason, codes_of
 
 R = Reason
 

@@ -5,9 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from rtnav.interfaces.hint import HintConfig, format_hint, format_hints, hint_fields
 from rtnav.policies.actions import FORWARD, LEFT, RIGHT
 from rtnav.reason_codes import Reason, codes_of
-from rtnav.route_hint import HintConfig, format_hint, format_hints, hint_fields
 
 PAPER_HINT = (
     "[System Hint: route anchor A10 is 0.58 m away, ahead; remaining route via anchor is "

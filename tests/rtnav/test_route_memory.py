@@ -9,11 +9,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rtnav import odometry as odo
-from rtnav import route_memory as rm
 from rtnav.kernels.localizability import localizability
 from rtnav.kernels.scan_context import descriptor
 from rtnav.kernels.voxel import voxel_downsample
+from rtnav.memory import odometry as odo
+from rtnav.memory import route_memory as rm
 from rtnav.policies.actions import FORWARD, LEFT, chunk_command
 
 M = 400  # raw scan points per row

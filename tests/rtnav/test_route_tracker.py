@@ -17,17 +17,20 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rtnav import feature_windows, route_estimate, route_oracle, route_tracker, tracker_rules
-from rtnav import odometry as odo
-from rtnav import route_memory as rm
 from rtnav.envs.planning import nav_grid
 from rtnav.envs.scenes import make_scene
 from rtnav.kernels.voxel import voxel_downsample
+from rtnav.memory import odometry as odo
+from rtnav.memory import route_memory as rm
 from rtnav.policies.actions import FORWARD, LEFT, RIGHT, chunk_command
-from rtnav.route_estimate import TrackOutcome
-from rtnav.tracker_candidates import Candidates
-from rtnav.tracker_config import DEFAULT_TRACKER
-from rtnav.tracker_features import decision_names
+from rtnav.tracking import estimate as route_estimate
+from rtnav.tracking import feature_windows, paper_tracker
+from rtnav.tracking import oracle as route_oracle
+from rtnav.tracking import rules as tracker_rules
+from rtnav.tracking.candidates import Candidates
+from rtnav.tracking.estimate import TrackOutcome
+from rtnav.tracking.tracker_config import DEFAULT_TRACKER
+from rtnav.tracking.tracker_features import decision_names
 from tests.envs.ray_reference import ray_boxes
 
 B = 4
@@ -137,7 +140,7 @@ def fns():
     voxel = jax.jit(lambda p, m: voxel_downsample(p, m, MEMORY.voxel, MEMORY.points))
     record = jax.jit(lambda m, o, p, k, t: rm.record(m, o, p, k, t, jnp.ones(B, bool), MEMORY))
     finalize = jax.jit(lambda m, o, p, k, t: rm.finalize(m, o, p, k, t, jnp.ones(B, bool), MEMORY))
-    track = jax.jit(lambda s, m, o, p, k: route_tracker.track(s, m, o, p, k, CFG))
+    track = jax.jit(lambda s, m, o, p, k: paper_tracker.track(s, m, o, p, k, CFG))
     oracle = jax.jit(lambda m, t, s: route_oracle.oracle_estimate(m, t, s, CFG))
     return dict(
         step=step, voxel=voxel, record=record, finalize=finalize, track=track, oracle=oracle
@@ -176,7 +179,7 @@ def simulate(fns, scenes, starts, legs, drift=(1.0, 1.0), noise=0.0, max_range=2
         mem = fns["record"](mem, odom, pts, msk, jnp.asarray(world))
     mem = fns["finalize"](mem, odom, pts, msk, jnp.asarray(world))
 
-    state = route_tracker.init_tracker(mem, odom, jnp.ones(B, bool), CFG)
+    state = paper_tracker.init_tracker(mem, odom, jnp.ones(B, bool), CFG)
     ostate = state
     back = [[LEFT] * 12 + chunks(reverse(leg)) for leg in legs]
     logs = {k: [] for k in ("est", "oracle", "tb", "td", "tdo", "home", "dead")}
@@ -331,13 +334,13 @@ def test_aliased_corridor_yields_multimodal_flags(fns):
 
 def test_bad_input(fns, perfect):
     mem = jax.tree.map(jnp.asarray, perfect.memory)
-    state = route_tracker.init_tracker(mem, odo.init_odometry(B), jnp.ones(B, bool))
+    state = paper_tracker.init_tracker(mem, odo.init_odometry(B), jnp.ones(B, bool))
     with pytest.raises(ValueError, match="scan_pts"):
-        route_tracker.track(
+        paper_tracker.track(
             state, mem, odo.init_odometry(B), jnp.zeros((B, 8, 3)), jnp.ones((B, 8))
         )
     with pytest.raises(ValueError, match="scan_mask"):
-        route_tracker.track(
+        paper_tracker.track(
             state, mem, odo.init_odometry(B), jnp.zeros((B, 8, 2)), jnp.ones((B, 9))
         )
     with pytest.raises(ValueError, match="true_pose"):
@@ -437,7 +440,7 @@ def test_oracle_target_progress_is_monotone():
     seen = []
     for x in (4.0, 3.9, 3.5, 3.2, 2.6, 2.0, 1.5, 0.9, 0.3, -0.2, 3.5):
         t = route_oracle.oracle_target(mem, jnp.asarray([[x, 0.0, math.pi]]), cur,
-                                         route_oracle.DEFAULT_ORACLE)  # fmt: skip
+                                         route_oracle.DEFAULT_ORACLE_TARGET)  # fmt: skip
         cur = t + 1
         seen.append(int(t[0]))
     # The zero-length final segment is passed at once; walking back (x = 3.5) changes nothing.

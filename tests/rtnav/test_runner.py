@@ -6,12 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rtnav import configurations
-from rtnav.episode_pool import episode_pool
+from rtnav.build import make_engine
+from rtnav.evaluation import configurations
+from rtnav.evaluation.episode_pool import episode_pool
+from rtnav.evaluation.results import RunDir, read_tables
+from rtnav.evaluation.runner import Engine, RunnerConfig, run, run_batch
 from rtnav.policies.oracle_expert import OracleExpert
-from rtnav.results import RunDir, read_tables
-from rtnav.runner import Engine, RunnerConfig, run, run_batch
-from rtnav.settings import EvalSettings, make_engine
+from rtnav.settings import EvalSettings
 from tests.rtnav.table_digest import check_pin
 
 PER_BATCH = 2

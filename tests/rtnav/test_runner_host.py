@@ -12,15 +12,16 @@ import re
 import numpy as np
 import pytest
 
-from rtnav import configurations, metrics, report
-from rtnav.episode_pool import episode_pool
-from rtnav.policies.base import OUTBOUND, RETURN
+from rtnav.build import make_engine
+from rtnav.evaluation import configurations, metrics, table1
+from rtnav.evaluation.episode_pool import episode_pool
+from rtnav.evaluation.results import RunDir
+from rtnav.evaluation.runner import Engine, RunnerConfig, run, run_batch
 from rtnav.policies.oracle_expert import OracleExpert
+from rtnav.policies.policy import OUTBOUND, RETURN
 from rtnav.protocol import END_INFRASTRUCTURE, END_NOT_STARTED
 from rtnav.reason_codes import Reason
-from rtnav.results import RunDir
-from rtnav.runner import Engine, RunnerConfig, run, run_batch
-from rtnav.settings import EvalSettings, make_engine
+from rtnav.settings import EvalSettings
 from tests.rtnav.host_policies import HostOracle, RecordingFrames
 
 PER_BATCH = 2
@@ -185,7 +186,7 @@ def test_infrastructure_failures_end_their_rows_and_resume_reruns_the_batch(
     assert rd.clean() == {0} and rd.finished() == {0, 1} and rd.infrastructure_failures() == 3
 
     # Table I leaves the failed rows out and says how many.
-    rows = {r["configuration"]: r for r in report.table_one(eps, [c.name for c in CONFIGS])}
+    rows = {r["configuration"]: r for r in table1.table_one(eps, [c.name for c in CONFIGS])}
     assert rows["language_only"]["infrastructure_failures"] == 1
     assert rows["full_oracle"]["infrastructure_failures"] == 2
     for name, row in rows.items():
@@ -195,7 +196,7 @@ def test_infrastructure_failures_end_their_rows_and_resume_reruns_the_batch(
         assert row["outbound"] == out_ok.sum()
         want_sr = (ref_e["return_success"][keep] & out_ok).sum() / out_ok.sum()
         assert row["sr"] == pytest.approx(want_sr)
-    assert "infra. failures" in report.format_table(list(rows.values()))
+    assert "infra. failures" in table1.format_table(list(rows.values()))
 
     # --resume: batch 0 (clean) is kept untouched; batch 1 is rerun, now without failures.
     b0 = {f: (out / f / "batch-00000.parquet").stat().st_mtime_ns for f in ("episodes", "steps")}

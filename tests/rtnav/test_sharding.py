@@ -1,4 +1,4 @@
-"""Rows of a batch split over local devices (rtnav.sharding, Engine.placement).
+"""Rows of a batch split over local devices (rtnav.evaluation.sharding, Engine.placement).
 
 Several CPU devices need XLA_FLAGS=--xla_force_host_platform_device_count=N before jax starts,
 so those tests run in child processes."""
@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rtnav.sharding import RowPlacement, pad_rows, take_rows
+from rtnav.evaluation.sharding import RowPlacement, pad_rows, take_rows
 from tests.rtnav import scaleout_runs
 
 FOUR_DEVICES = "--xla_force_host_platform_device_count=4"
@@ -48,7 +48,7 @@ def test_a_placement_asks_for_devices_this_process_has():
 PLACED_STEP = textwrap.dedent(
     """
     import jax, jax.numpy as jnp, numpy as np
-    from rtnav.sharding import RowPlacement, pad_rows, take_rows
+    from rtnav.evaluation.sharding import RowPlacement, pad_rows, take_rows
 
     def step(geoms, state, key):
         # Per-row work as the world does it: rows one at a time (CPU) and vectorised
@@ -85,7 +85,7 @@ PLACED_STEP = textwrap.dedent(
     # one placed function serves both.
     from rtnav.envs.bodies.kinematic import KinematicBody
     from rtnav.envs.world import build_world
-    from rtnav.episode_pool import episode_pool
+    from rtnav.evaluation.episode_pool import episode_pool
 
     episodes, scenes = episode_pool("office", 8, 0)
     p = RowPlacement.local(4)
@@ -128,18 +128,19 @@ def test_eval_on_four_devices_equals_the_single_device_run(tmp_path_factory):
 HOST_POLICY_RUN = textwrap.dedent(
     """
     import numpy as np
+    from rtnav import build
     from rtnav import settings as settings_mod
-    from rtnav.configurations import resolve
-    from rtnav.episode_pool import episode_pool
-    from rtnav.runner import run_batch
-    from rtnav.sharding import RowPlacement
+    from rtnav.evaluation.configurations import resolve
+    from rtnav.evaluation.episode_pool import episode_pool
+    from rtnav.evaluation.runner import run_batch
+    from rtnav.evaluation.sharding import RowPlacement
     from tests.rtnav.host_policies import HostOracle
 
     s = settings_mod.load(CONFIG, {"policy": "oracle_expert"})
     pool, scenes = episode_pool(s.family, 3, s.seed)
     tables = {}
     for n in (1, 4):
-        engine = settings_mod.make_engine(s, HostOracle())
+        engine = build.make_engine(s, HostOracle())
         engine.placement = RowPlacement.local(n)
         tables[n] = run_batch(engine, pool, scenes, resolve("full_oracle"), 0)
     inexact = 0

@@ -1,4 +1,4 @@
-"""Stuck recovery: the PAPER.md state machine in closed loop with a tiny kinematic world, the
+"""Stuck recovery: the docs/method.md state machine in closed loop with a tiny kinematic world, the
 attempt limits, the never-STOP property, jit and batching."""
 
 import math
@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from rtnav.interfaces.stuck_recovery import StuckConfig, init_state, recover
 from rtnav.policies.actions import FORWARD, LEFT, RIGHT, STOP
 from rtnav.reason_codes import Reason, codes_of
-from rtnav.stuck_recovery import StuckConfig, init_state, recover
 
 R = Reason
 

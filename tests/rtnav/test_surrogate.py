@@ -20,9 +20,9 @@ from rtnav.envs.scenes import make_scene
 from rtnav.envs.world import build_world
 from rtnav.policies import path_geometry as pg
 from rtnav.policies.actions import FORWARD, LEFT, RIGHT, STOP, action_displacement
-from rtnav.policies.base import OUTBOUND, RETURN, Observation
 from rtnav.policies.leg_rollout import RolloutConfig, make_leg_rollout, pad_paths
-from rtnav.policies.oracle_expert import OracleConfig, OracleExpert
+from rtnav.policies.oracle_expert import ExpertConfig, OracleExpert
+from rtnav.policies.policy import OUTBOUND, RETURN, Observation
 from rtnav.policies.surrogate import SurrogateConfig, SurrogatePolicy, route_factor_z
 from rtnav.policies.surrogate_errors import SurrogateMode as M
 from rtnav.policies.surrogate_fit import ERROR_SCALE, Knob, fit
@@ -152,7 +152,7 @@ def test_with_every_error_off_it_acts_as_the_oracle_expert(policy, drive):
     """Same lookahead / turn / stop rule on an exact belief: identical decisions."""
     kinds, chunks, modes, poses = run_with(policy, drive, QUIET)
     oracle = OracleExpert(
-        OracleConfig(
+        ExpertConfig(
             lookahead=policy.config.lookahead,
             turn_deg=policy.config.turn_deg,
             stop_radius=policy.config.stop_radius,

@@ -16,7 +16,7 @@ import pytest
 from rtnav.policies.surrogate import SurrogatePolicy
 from rtnav.policies.surrogate_params import SurrogateParams
 from rtnav.protocol import END_NOT_STARTED, END_STOP, ProtocolConfig
-from rtnav.surrogate_calibration import (
+from rtnav.reproduce.surrogate_calibration import (
     PAPER_TARGETS,
     CalibrationConfig,
     CandidatePolicy,

@@ -1,4 +1,4 @@
-"""Terminal verifier (D3): every outcome from PAPER.md "Interfaces", the DEFER defect and its
+"""Terminal verifier (D3): every outcome from docs/method.md, "Interfaces", the DEFER defect and its
 bound, the veto drive, jit and batching."""
 
 import jax
@@ -8,9 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rtnav.policies.actions import FORWARD, LEFT, RIGHT, STOP
-from rtnav.reason_codes import Reason, codes_of
-from rtnav.terminal_verifier import (
+from rtnav.interfaces.verifier import (
     DEFAULT_VERIFIER,
     DEFER_APPROACH,
     DRIVE_LINE,
@@ -20,6 +18,8 @@ from rtnav.terminal_verifier import (
     init_state,
     verify,
 )
+from rtnav.policies.actions import FORWARD, LEFT, RIGHT, STOP
+from rtnav.reason_codes import Reason, codes_of
 
 R = Reason
 DEFAULTS = dict(

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import pytest
 
+from rtnav.train_reliability.fit_model import TrainConfig, train
 from rtnav.train_reliability.gbdt_fit import TreesConfig
 from rtnav.train_reliability.mlp_fit import MLPConfig
 from rtnav.train_reliability.synthetic import synthetic_rows
 from rtnav.train_reliability.thresholds import RuleConfig
-from rtnav.train_reliability.train import TrainConfig, train
 
 FAMILIES = ("office", "home", "warehouse", "aliased")
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from rtnav.train_reliability.anchor import MissingDependency, anchor_p_bad, require_sklearn
-from rtnav.train_reliability.metrics import auroc
+from rtnav.train_reliability.probability_metrics import auroc
 from rtnav.train_reliability.split import episode_weights, group_folds
 from rtnav.train_reliability.synthetic import synthetic_rows
 

@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 from sklearn.metrics import roc_auc_score
 
-from rtnav.boosted_trees import TreeEnsemble, raw_scores
-from rtnav.reliability_checkpoint import CheckpointError, load_reliability
-from rtnav.train_reliability.checkpoint import save_checkpoint
+from rtnav.reliability.boosted_trees import TreeEnsemble, raw_scores
+from rtnav.reliability.checkpoint import CheckpointError, load_reliability
 from rtnav.train_reliability.gbdt_fit import (
     TreesConfig,
     bin_codes,
     bin_edges,
     fit_trees,
 )
+from rtnav.train_reliability.write_checkpoint import save_checkpoint
 
 
 def _numpy_tree(x, feature, threshold, nan_right, leaf):
@@ -242,7 +242,7 @@ def test_trained_trees_model_round_trips(trained_trees, small_rows, tmp_path):
 
 
 def test_trees_record_checked_on_load(trained_trees, tmp_path):
-    from rtnav.reliability_checkpoint import checkpoint_meta, checkpoint_tree, model_from_checkpoint
+    from rtnav.reliability.checkpoint import checkpoint_meta, checkpoint_tree, model_from_checkpoint
 
     model = trained_trees.model
     tree, meta = checkpoint_tree(model), checkpoint_meta(model)

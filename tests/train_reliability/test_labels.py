@@ -1,4 +1,4 @@
-"""Labels from errors against hand-built cases (PAPER.md tolerances: 30 deg, 0.5 m)."""
+"""Labels from errors against hand-built cases (docs/method.md tolerances: 30 deg, 0.5 m)."""
 
 from __future__ import annotations
 

@@ -10,18 +10,18 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rtnav.learned_reliability import (
+from rtnav.reliability.checkpoint import CheckpointError, load_default_reliability, load_reliability
+from rtnav.reliability.guard import DEFAULT_GUARD, ReliabilityModel, decide, init_guard
+from rtnav.reliability.learned import (
     FeatureSchema,
     LearnedReliability,
     SchemaMismatch,
     normalise,
 )
-from rtnav.reliability import DEFAULT_GUARD, ReliabilityModel, decide, init_guard
-from rtnav.reliability_checkpoint import CheckpointError, load_default_reliability, load_reliability
-from rtnav.train_reliability.checkpoint import save_checkpoint
 from rtnav.train_reliability.mlp_fit import fit_normaliser
 from rtnav.train_reliability.platt import apply_platt
 from rtnav.train_reliability.predict import predict_logits
+from rtnav.train_reliability.write_checkpoint import save_checkpoint
 
 
 @pytest.fixture(scope="module")
@@ -161,9 +161,9 @@ def test_overwrite_protection(model, saved):
 def test_default_checkpoint_and_online_model(monkeypatch, tmp_path, saved, small_rows):
     import shutil
 
-    import rtnav.reliability_checkpoint as lr
-    from rtnav.learned_reliability import decision_schema
-    from rtnav.reliability import HeuristicReliability
+    import rtnav.reliability.checkpoint as lr
+    from rtnav.reliability.guard import HeuristicReliability
+    from rtnav.tracking.tracker_features import decision_schema
 
     monkeypatch.setattr(lr, "DEFAULT_CHECKPOINT", tmp_path / "absent")
     with pytest.raises(CheckpointError, match="no trained reliability model is bundled"):
@@ -180,7 +180,7 @@ def test_default_checkpoint_and_online_model(monkeypatch, tmp_path, saved, small
 def test_log_checkpoint(monkeypatch, tmp_path, saved, small_rows):
     import shutil
 
-    import rtnav.reliability_checkpoint as lr
+    import rtnav.reliability.checkpoint as lr
 
     monkeypatch.setattr(lr, "LOG_CHECKPOINT", tmp_path / "absent")
     with pytest.raises(CheckpointError, match="collect-logs"):
@@ -192,8 +192,8 @@ def test_log_checkpoint(monkeypatch, tmp_path, saved, small_rows):
 
 def test_bundled_log_model_reads_the_replay_features():
     """The committed simulated-log model scores the replay's decision columns."""
-    import rtnav.reliability_checkpoint as lr
-    from rtnav.log_replay import feature_names
+    import rtnav.reliability.checkpoint as lr
+    from rtnav.logs.replay import feature_names
 
     model = lr.load_log_reliability()
     names = feature_names()
@@ -204,8 +204,8 @@ def test_bundled_log_model_reads_the_replay_features():
 
 def test_bundled_default_is_trees_on_the_tracker_features():
     """The committed default loads against the tracker's schema and scores NaN-laced rows."""
-    import rtnav.reliability_checkpoint as lr
-    from rtnav.learned_reliability import decision_schema
+    import rtnav.reliability.checkpoint as lr
+    from rtnav.tracking.tracker_features import decision_schema
 
     schema = decision_schema()
     model = lr.load_default_reliability(schema)
@@ -219,9 +219,8 @@ def test_bundled_default_is_trees_on_the_tracker_features():
 
 
 def test_decision_schema_is_the_trackers():
-    from rtnav.learned_reliability import decision_schema
-    from rtnav.tracker_config import DEFAULT_TRACKER
-    from rtnav.tracker_features import decision_names
+    from rtnav.tracking.tracker_config import DEFAULT_TRACKER
+    from rtnav.tracking.tracker_features import decision_names, decision_schema
 
     schema = decision_schema()
     assert schema.names == decision_names(DEFAULT_TRACKER) and schema.version
@@ -229,7 +228,7 @@ def test_decision_schema_is_the_trackers():
 
 def test_nan_free_model_round_trip(tmp_path):
     """A model whose training rows had no NaN (no missing-indicator inputs) saves and loads."""
-    from rtnav.learned_reliability import Normaliser, ReliabilityMLP
+    from rtnav.reliability.learned import Normaliser, ReliabilityMLP
 
     schema = FeatureSchema(("a", "b", "c"), "v1")
     params = ReliabilityMLP((4,)).init(jax.random.key(0), jnp.zeros((1, 3)))["params"]
@@ -253,7 +252,7 @@ def test_nan_free_model_round_trip(tmp_path):
 
 
 def _ensemble(members: int, outputs: int):
-    from rtnav.learned_reliability import Normaliser, ReliabilityMLP
+    from rtnav.reliability.learned import Normaliser, ReliabilityMLP
 
     schema = FeatureSchema(("a", "b"), "v1")
     net = ReliabilityMLP((5,), outputs)
@@ -284,7 +283,7 @@ def test_ensemble_logits_are_the_members_mean_of_the_label_outputs(tmp_path):
 
 def test_single_mlp_record_without_members_loads_unstacked():
     """A record written before ensembles (no `members`, one unstacked MLP) still loads."""
-    from rtnav.reliability_checkpoint import checkpoint_meta, checkpoint_tree, model_from_checkpoint
+    from rtnav.reliability.checkpoint import checkpoint_meta, checkpoint_tree, model_from_checkpoint
 
     model, net, each, schema = _ensemble(members=1, outputs=3)
     tree = checkpoint_tree(model)
@@ -292,7 +291,7 @@ def test_single_mlp_record_without_members_loads_unstacked():
     meta = checkpoint_meta(model)
     for key in ("members", "outputs"):
         del meta["model"][key]
-    from rtnav.reliability_checkpoint import array_digest
+    from rtnav.reliability.checkpoint import array_digest
 
     meta["array_digest"] = array_digest(tree)
     loaded = model_from_checkpoint(tree, meta)

@@ -112,9 +112,9 @@ def test_train_help_defaults_are_the_configs():
 
     import typer
 
+    from rtnav.train_reliability.fit_model import TrainConfig
     from rtnav.train_reliability.gbdt_fit import TreesConfig
     from rtnav.train_reliability.mlp_fit import MLPConfig
-    from rtnav.train_reliability.train import TrainConfig
 
     train_cmd = typer.main.get_command(app).commands["reliability"].commands["train"]
     stated = {

@@ -9,7 +9,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from rtnav.learned_reliability import FeatureSchema
+from rtnav.reliability.learned import FeatureSchema
 from rtnav.train_reliability.rows import (
     META_KEY,
     make_rows,

@@ -11,8 +11,8 @@ import pytest
 
 from rtnav.envs.episodes import Episode
 from rtnav.envs.planning import nav_grid
-from rtnav.episode_pool import episode_pool
-from rtnav.log_replay import DEFAULT_REPLAY
+from rtnav.evaluation.episode_pool import episode_pool
+from rtnav.logs.replay import DEFAULT_REPLAY
 from rtnav.train_reliability import sim_logs
 from rtnav.train_reliability.rows import read_rows
 from rtnav.train_reliability.sim_logs import Caster, SimLogConfig, collect_sim_logs, walk

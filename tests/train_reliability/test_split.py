@@ -7,13 +7,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from rtnav.train_reliability.fit_model import held_out_mask
 from rtnav.train_reliability.split import (
     episode_weights,
     family_holdout,
     group_folds,
     group_holdout,
 )
-from rtnav.train_reliability.train import held_out_mask
 
 
 def _groups(sizes: list[int], seed: int) -> np.ndarray:

@@ -9,8 +9,7 @@ import jax
 import numpy as np
 import pytest
 
-from rtnav.train_reliability.metrics import auroc
-from rtnav.train_reliability.train import (
+from rtnav.train_reliability.fit_model import (
     CHECKPOINT_DIR,
     CONFIG_FILE,
     REPORT_FILE,
@@ -19,6 +18,7 @@ from rtnav.train_reliability.train import (
     train,
     train_from_file,
 )
+from rtnav.train_reliability.probability_metrics import auroc
 
 
 def test_learns_held_out_scenes_and_families(trained, small_rows):
@@ -43,7 +43,7 @@ def test_deterministic_given_seed(trained, small_rows, small_config):
 def test_train_from_file_writes_config_and_checkpoint(tmp_path, small_rows, small_config):
     from dataclasses import replace
 
-    from rtnav.reliability_checkpoint import load_reliability
+    from rtnav.reliability.checkpoint import load_reliability
     from rtnav.train_reliability.mlp_fit import MLPConfig
     from rtnav.train_reliability.rows import write_rows
 

@@ -3,7 +3,7 @@
 The default template follows the prompt structure NaVILA was trained with (history frames,
 current frame, task): one image token per history frame, one for the current frame, then the
 task in quotes and the action space. The task is the instruction with the route hint, when
-shown this step, appended after it (PAPER.md: the hint is appended to the instruction).
+shown this step, appended after it (docs/method.md: the hint is appended to the instruction).
 
 NaVILA's own server builds this prompt itself from the bare task (its `query` field), so the
 NaVILA client sends `task()` by default; `prompt()` is what servers that take a whole prompt
@@ -31,7 +31,7 @@ FIELDS = frozenset({"history", "current", "task", "instruction", "hint", "n_hist
 class PromptConfig:
     """template: str.format template over FIELDS ({task} is required).
     image_token: the model's image placeholder, repeated once per frame.
-    n_frames: frames the model sees per decision (history + current; PAPER.md: 8).
+    n_frames: frames the model sees per decision (history + current; docs/method.md: 8).
     hint_separator: text between the instruction and an appended hint."""
 
     template: str = NAVILA_TEMPLATE

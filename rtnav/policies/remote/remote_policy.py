@@ -52,7 +52,7 @@ import numpy as np
 from flax import struct
 
 from rtnav.policies.actions import STOP
-from rtnav.policies.base import PHASE_NAMES, Observation
+from rtnav.policies.policy import PHASE_NAMES, Observation
 from rtnav.policies.remote.images import pad_history, row_frames
 from rtnav.policies.remote.navila_client import (
     DEFAULT_MAX_REPLY_BYTES,

@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rtnav.policies.actions import check_actions, format_action
-from rtnav.policies.base import Observation, Policy
+from rtnav.policies.policy import Observation, Policy
 from rtnav.policies.remote.vla_eval_protocol import KEY_FIELD, MISSING, OBSERVATION_PARAM
 
 try:

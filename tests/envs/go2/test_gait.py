@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from rtnav.envs.bodies.go2 import Go2Body, Go2Config
+from rtnav.envs.bodies.go2_body import Go2Body, Go2Config
 from rtnav.envs.go2 import gait, gait_mujoco
 from rtnav.envs.go2.mjcf import (
     LEG_SIGNS,
@@ -191,10 +191,10 @@ def test_mjx_body_walks_turns_and_stops(mjx_body):
 
 
 def test_eval_settings_build_the_go2_body_when_asked():
-    from rtnav import settings
+    from rtnav import build, settings
 
     s = settings.load(None, {"body": "go2", "go2": {"controller": "gait", "gait": {"period": 0.5}}})
-    engine = settings.make_engine(s, policy=None)
+    engine = build.make_engine(s, policy=None)
     assert isinstance(engine.body, Go2Body) and engine.body.controller == "gait"
     assert engine.body.config.gait.period == 0.5
     with pytest.raises(ValueError, match="unknown body"):

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from rtnav.envs import lidar
-from rtnav.envs.bodies.go2 import Go2Body, Go2State
+from rtnav.envs.bodies.go2_body import Go2Body, Go2State
 from rtnav.envs.go2 import base_state as bs
 from rtnav.envs.go2 import policy_io
 from rtnav.envs.world import build_world

@@ -127,7 +127,7 @@ def _can_collide(m, a, b) -> bool:
 
 
 def test_only_feet_meet_the_floor_and_only_trunk_spheres_meet_walls():
-    from rtnav.envs.scenes.mjcf import scene_mjcf
+    from rtnav.envs.scenes.scene_mjcf import scene_mjcf
     from tests.envs.scene_fixtures import box_room_scene
 
     body, option, tail = mjcf.world_parts(SPEC)

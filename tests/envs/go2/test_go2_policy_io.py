@@ -10,7 +10,7 @@ import jax
 import numpy as np
 import pytest
 
-from rtnav.envs.bodies.go2 import Go2Body
+from rtnav.envs.bodies.go2_body import Go2Body
 from rtnav.envs.go2 import policy_io
 from rtnav.envs.go2.mjcf import Go2Spec
 
@@ -61,7 +61,7 @@ def test_body_refuses_a_policy_of_another_go2(policy):
 
 
 def test_missing_bundled_policy_names_the_training_command(tmp_path):
-    from rtnav.envs.bodies.go2 import Go2Config
+    from rtnav.envs.bodies.go2_body import Go2Config
 
     with pytest.raises(FileNotFoundError, match="rtnav locomotion train"):
         Go2Body(Go2Config(policy_dir=str(tmp_path / "none")))

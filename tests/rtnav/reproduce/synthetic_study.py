@@ -8,11 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
+from rtnav.evaluation.results import RunDir, write_json
 from rtnav.reason_codes import Reason as R
 from rtnav.reproduce.environment import environment
-from rtnav.reproduce.plan import StudyConfig, resolve_plan
 from rtnav.reproduce.study import COHORTS, STUDY, plan_record, study_settings
-from rtnav.results import RunDir, write_json
+from rtnav.reproduce.study_plan import StudyConfig, resolve_plan
 
 CONFIGS = (
     "language_only", "oracle_hint", "oracle_hint_action", "full_oracle", "online", "no_gate",

@@ -11,53 +11,53 @@ import typer
 from typer.testing import CliRunner
 
 from rtnav.cli.reproduce_cmd import reproduce_command
-from rtnav.cohort import episode_route_z
-from rtnav.episode_pool import episode_pool
-from rtnav.reproduce import bodies, cohorts, plan
+from rtnav.evaluation.cohort import episode_route_z
+from rtnav.evaluation.episode_pool import episode_pool
+from rtnav.reproduce import bodies, study_cohorts, study_plan
 from rtnav.reproduce.document import Document, to_html, to_markdown
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
 def test_default_plan_meets_the_issue_sizes():
-    c = plan.StudyConfig()
+    c = study_plan.StudyConfig()
     assert c.cohort_size >= 500 and c.cohort_size % len(c.families) == 0
     assert c.candidates_per_family == round(c.per_family * 264 / 50)
     # the one-way run (reverse cohort + pilot) fills whole batches of every family
     assert (c.cohort_size + c.pilot_size) % c.batch_size == 0
     assert c.pilot_size % len(c.families) == 0
     assert abs(c.pilot_size / c.cohort_size - 38 / 50) < c.batch_size / c.cohort_size
-    s = plan.small()
+    s = study_plan.small()
     assert s.cohort_size == len(s.families) and len(s.sweep_names()) == 1
     assert s.sweep_names() == ["online@0.4/0.38/0.44"]
     with pytest.raises(ValueError, match="number of families"):
-        plan.StudyConfig(episodes=2)
+        study_plan.StudyConfig(episodes=2)
 
 
 def test_unknown_names_are_kept_as_not_available():
-    c = plan.StudyConfig(configurations=("language_only", "no_such_row", "online"),
+    c = study_plan.StudyConfig(configurations=("language_only", "no_such_row", "online"),
                          sweep_offsets=(0.1, 0.5))  # fmt: skip
-    r = plan.resolve_plan(c)
+    r = study_plan.resolve_plan(c)
     assert [x.name for x in r.table] == ["language_only", "online"]
     assert "unknown configuration" in r.unavailable["no_such_row"]
     # +0.5 clips every threshold to 1
     assert [x.name for x in r.sweep] == ["online@0.8/0.78/0.84", "online@1/1/1"]
     with pytest.raises(ValueError, match="none of the study"):
-        plan.resolve_plan(plan.StudyConfig(configurations=("no_such_row",)))
+        study_plan.resolve_plan(study_plan.StudyConfig(configurations=("no_such_row",)))
 
 
 def test_candidate_pool_is_episode_pool_and_route_z_the_cohort_factor():
-    mine, scenes = cohorts.candidate_pool("office", 6, 7)  # two scenes, in this process
+    mine, scenes = study_cohorts.candidate_pool("office", 6, 7)  # two scenes, in this process
     ref, ref_scenes = episode_pool("office", 6, 7)
     assert mine == ref and set(scenes) == set(ref_scenes)
-    z = cohorts.route_z(mine)
+    z = study_cohorts.route_z(mine)
     np.testing.assert_allclose(z[[0, 5]], [episode_route_z(ref[i]) for i in (0, 5)], rtol=1e-6)
 
 
 def test_cohorts_are_interleaved_renumbered_and_recorded():
-    c = plan.StudyConfig(families=("office", "aliased"), episodes=4, batch_episodes=4,
+    c = study_plan.StudyConfig(families=("office", "aliased"), episodes=4, batch_episodes=4,
                          candidate_ratio=2.0, pilot_ratio=0.5, workers=1)  # fmt: skip
-    got = cohorts.build_cohorts(c)
+    got = study_cohorts.build_cohorts(c)
     assert [e.family for e in got.cohort] == ["office", "aliased"] * 2
     assert [e.episode_id for e in got.cohort] == [0, 2, 4, 6]
     assert [e.episode_id for e in got.reverse] == [1, 3, 5, 7]
@@ -71,7 +71,7 @@ def test_cohorts_are_interleaved_renumbered_and_recorded():
         z = np.array(rec["candidate_route_z"])
         assert len(z) == 4 and sorted(rec["chosen"]) == sorted(np.argsort(z)[:2].tolist())
     recorded = [e["route_z"] for e in got.record["cohort"]]
-    np.testing.assert_allclose(recorded, cohorts.route_z(got.cohort), rtol=1e-6)
+    np.testing.assert_allclose(recorded, study_cohorts.route_z(got.cohort), rtol=1e-6)
 
 
 def test_missing_bodies_are_reported_not_built(monkeypatch):
@@ -118,4 +118,4 @@ def test_command_line_errors(tmp_path, args, message):
 
 def test_plan_replace_keeps_validation():
     with pytest.raises(ValueError, match="listed twice"):
-        replace(plan.StudyConfig(), configurations=("online", "online"))
+        replace(study_plan.StudyConfig(), configurations=("online", "online"))

@@ -14,7 +14,7 @@ import pytest
 from scipy.stats import binomtest
 
 from rtnav.reproduce import run_and_report
-from rtnav.reproduce.plan import StudyConfig, small
+from rtnav.reproduce.study_plan import StudyConfig, small
 
 # Three compiles of the chunk step (Outbound, the main Return, the one-way Return) dominate:
 # minutes on 2 CPU cores, so the module runs with `-m slow`; the report stage alone runs in the

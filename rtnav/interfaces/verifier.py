@@ -1,0 +1,234 @@
+"""Terminal verifier (D3): treat a VLA STOP as a request; accept, veto, defer or force.
+
+One `verify` call per Return query and row. Evidence of this query first updates two counters:
+  confirm: grows while high-confidence (confidence >= high_confidence) and the estimated
+           home distance <= radius; resets otherwise;
+  streak:  grows while the target anchor's own distance from the start <= anchor_radius and the
+           estimated distance to that anchor <= radius; resets otherwise.
+"Home support" = confirm >= confirm_needed or streak >= streak_needed.
+
+If the VLA requests STOP:
+  ACCEPT (STOP executed) when high-confidence with home distance <= radius, or home support;
+  VETO when high-confidence with home distance > radius: the STOP is not executed and the row
+       drives towards home for `veto_drive_queries` queries (this one included): along the
+       remembered route (the target anchor) by default, or on the straight line (DRIVE_LINE);
+  DEFER otherwise (weak evidence; also when the guard refuses a veto: VER_VETO_GUARD_BLOCKED):
+       the STOP is NOT executed. The row runs the configured defer action instead (an in-place
+       scan turn, or a slow approach towards the estimated home) and the verifier re-decides
+       at the next query. After `max_defers` consecutive deferred requests, the next one is
+       accepted with VER_DEFER_EXHAUSTED, so no row can loop forever. The count resets when
+       the VLA stops requesting STOP or a request is accepted or vetoed.
+If the VLA does not request STOP:
+  FORCE (STOP executed) on home support and guard passed (VER_FORCE_GUARD_BLOCKED if refused);
+  VER_VETO_DRIVE while a veto drive is running; else VER_NO_STOP_REQUEST (VLA action kept).
+Rows with the verifier off pass the VLA action through (VER_OFF), STOP included.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from flax import struct
+
+from rtnav.policies.actions import LEFT, STOP, action_toward
+from rtnav.reason_codes import Reason
+
+DEFER_SCAN = 0
+"""Defer action: turn in place (left, `defer_scan_chunks`) to give the tracker new views."""
+DEFER_APPROACH = 1
+"""Defer action: one slow step towards the estimated home (forward 25 cm or a turn)."""
+DRIVE_ROUTE = 0
+"""Veto drives and defer approaches head for the route's target anchor (`route_bearing`): the
+way home the robot actually walked, around walls."""
+DRIVE_LINE = 1
+"""They head straight for the estimated home (`home_bearing`), walls or not."""
+
+
+@struct.dataclass
+class VerifierConfig:
+    """D3 parameters (docs/method.md, "Interfaces"); a frozen pytree, fields may be [B] arrays."""
+
+    high_confidence: float = 0.5  # confidence >= this is high-confidence evidence
+    radius: float = 3.0  # m; success radius around the Outbound start
+    anchor_radius: float = 3.0  # m; target anchor's own distance from the start for the streak
+    confirm_needed: int = 3  # confirm counter that forces / supports a STOP
+    streak_needed: int = 2  # anchor-close streak that forces / supports a STOP
+    max_defers: int = 4  # consecutive deferred STOP requests before DEFER_EXHAUSTED accepts
+    defer_mode: int = DEFER_SCAN  # DEFER_SCAN or DEFER_APPROACH
+    defer_scan_chunks: int = 3  # turn left 45 degree per deferred request (4 defers = 180 deg)
+    veto_drive_queries: int = 3  # queries driven towards home after a veto (veto query included)
+    veto_forward_chunks: int = 2  # forward chunks of a veto-drive step (50 cm)
+    # docs/method.md says "drive towards the estimated home"; in walled scenes the straight line
+    # mostly ends at a wall (full-Oracle rows then spent their budget there), so the default
+    # follows the remembered route home. DRIVE_LINE is the literal reading.
+    drive_toward: int = DRIVE_ROUTE
+    forward_deg: float = 15.0  # |home bearing| <= this drives forward, else turns towards it
+
+    def __post_init__(self) -> None:
+        checks = {
+            "high_confidence": (0.0, 1.0),
+            "radius": (0.0, 1e3),
+            "anchor_radius": (0.0, 1e3),
+            "confirm_needed": (1, 10_000),
+            "streak_needed": (1, 10_000),
+            "max_defers": (0, 10_000),
+            "defer_mode": (DEFER_SCAN, DEFER_APPROACH),
+            "defer_scan_chunks": (1, 3),
+            "veto_drive_queries": (1, 10_000),
+            "veto_forward_chunks": (1, 3),
+            "drive_toward": (DRIVE_ROUTE, DRIVE_LINE),
+            "forward_deg": (0.0, 180.0),
+        }
+        for name, (lo, hi) in checks.items():
+            v = getattr(self, name)
+            if isinstance(v, int | float) and not lo <= v <= hi:
+                raise ValueError(f"VerifierConfig.{name} must be in [{lo}, {hi}], got {v}")
+
+
+DEFAULT_VERIFIER = VerifierConfig()
+"""Paper defaults."""
+
+
+@struct.dataclass
+class VerifierState:
+    """Per-row verifier state, all [B] int32."""
+
+    confirm: jnp.ndarray  # consecutive high-confidence queries within the radius
+    streak: jnp.ndarray  # consecutive queries close to an anchor near the start
+    defers: jnp.ndarray  # consecutive deferred STOP requests
+    veto_left: jnp.ndarray  # remaining queries of the current veto drive
+
+
+@struct.dataclass
+class VerifierDecision:
+    """Verifier result per row, all [B]."""
+
+    kind: jnp.ndarray  # int32 executed action kind
+    chunks: jnp.ndarray  # int32 executed chunks
+    stop: jnp.ndarray  # bool: STOP executed (the Return leg ends)
+    reason: jnp.ndarray  # int32 Reason.VER_*
+
+
+def init_state(batch: int) -> VerifierState:
+    """Fresh state for `batch` rows (start of Return)."""
+    z = jnp.zeros((batch,), jnp.int32)
+    return VerifierState(confirm=z, streak=z, defers=z, veto_left=z)
+
+
+def verify(
+    state: VerifierState,
+    vla_kind: jnp.ndarray,
+    vla_chunks: jnp.ndarray,
+    confidence: jnp.ndarray,
+    home_distance: jnp.ndarray,
+    home_bearing: jnp.ndarray,
+    anchor_distance: jnp.ndarray,
+    anchor_from_start: jnp.ndarray,
+    guard_ok: jnp.ndarray | None = None,
+    enabled: jnp.ndarray | None = None,
+    config: VerifierConfig = DEFAULT_VERIFIER,
+    route_bearing: jnp.ndarray | None = None,
+) -> tuple[VerifierDecision, VerifierState]:
+    """One Return query per row (jittable); rules in the module docstring.
+
+    vla_kind, vla_chunks [B] int (the action after arbitration); confidence [B] in [0, 1];
+    home_distance [B] m and home_bearing [B] rad (body frame, + left): estimated Outbound start;
+    anchor_distance [B] m: estimated distance to the target anchor; anchor_from_start [B] m:
+    that anchor's own distance from the start; guard_ok [B] (None: True); enabled [B] (None:
+    True); route_bearing [B] rad: the route's target anchor, which veto drives and defer
+    approaches head for under DRIVE_ROUTE (None: home_bearing). Non-finite estimates count as
+    weak evidence. Returns (decision, new state).
+    """
+    vla_kind = jnp.asarray(vla_kind, jnp.int32)
+    vla_chunks = jnp.asarray(vla_chunks, jnp.int32)
+    ones = jnp.ones(vla_kind.shape, bool)
+    on = ones if enabled is None else jnp.asarray(enabled, bool)
+    trusted = ones if guard_ok is None else jnp.asarray(guard_ok, bool)
+    home_distance = jnp.asarray(home_distance, jnp.float32)
+    home_bearing = jnp.asarray(home_bearing, jnp.float32)
+    radius = jnp.asarray(config.radius, jnp.float32)
+
+    # NaN comparisons are False, so non-finite estimates never count as evidence.
+    # The reliability guard gates the two overriding outcomes (veto, force), not the evidence.
+    high = jnp.asarray(confidence, jnp.float32) >= config.high_confidence
+    near_home = home_distance <= radius
+    far_home = home_distance > radius
+    anchor_close = (jnp.asarray(anchor_from_start, jnp.float32) <= config.anchor_radius) & (
+        jnp.asarray(anchor_distance, jnp.float32) <= radius
+    )
+    confirm = jnp.where(high & near_home, state.confirm + 1, 0)
+    streak = jnp.where(anchor_close, state.streak + 1, 0)
+    support = (confirm >= config.confirm_needed) | (streak >= config.streak_needed)
+
+    stop_req = vla_kind == STOP
+    accept = stop_req & ((high & near_home) | support)
+    want_veto = stop_req & ~accept & high & far_home
+    veto = want_veto & trusted
+    weak = stop_req & ~accept & ~veto
+    exhausted = weak & (state.defers >= config.max_defers)
+    defer = weak & ~exhausted
+    want_force = ~stop_req & support
+    force = want_force & trusted
+    veto_drive = ~stop_req & ~force & (state.veto_left > 0)
+
+    R = Reason
+    reason = jnp.select(
+        [~on, accept, veto, exhausted, defer & want_veto, defer, force, want_force, veto_drive],
+        [
+            R.VER_OFF,
+            R.VER_ACCEPT,
+            R.VER_VETO,
+            R.VER_DEFER_EXHAUSTED,
+            R.VER_VETO_GUARD_BLOCKED,
+            R.VER_DEFER,
+            R.VER_FORCE,
+            R.VER_FORCE_GUARD_BLOCKED,
+            R.VER_VETO_DRIVE,
+        ],
+        R.VER_NO_STOP_REQUEST,
+    ).astype(jnp.int32)
+
+    drive_bearing = home_bearing
+    if route_bearing is not None:
+        along = jnp.asarray(config.drive_toward) == DRIVE_ROUTE
+        drive_bearing = jnp.where(along, jnp.asarray(route_bearing, jnp.float32), home_bearing)
+    safe_bearing = jnp.where(jnp.isfinite(drive_bearing), drive_bearing, 0.0)
+    home_kind, home_chunks = action_toward(
+        safe_bearing, config.forward_deg, config.veto_forward_chunks
+    )
+    approach_kind, approach_chunks = action_toward(safe_bearing, config.forward_deg, 1)
+    approach_chunks = jnp.minimum(approach_chunks, 1)
+    scan = jnp.asarray(config.defer_mode) == DEFER_SCAN
+    defer_kind = jnp.where(scan, LEFT, approach_kind)
+    defer_chunks = jnp.where(
+        scan, jnp.asarray(config.defer_scan_chunks, jnp.int32), approach_chunks
+    )
+
+    stop = on & (accept | exhausted | force)
+    drive = on & (veto | veto_drive)
+    deferring = on & defer
+    kind = jnp.where(
+        stop, STOP, jnp.where(drive, home_kind, jnp.where(deferring, defer_kind, vla_kind))
+    )
+    chunks = jnp.where(
+        stop, 0, jnp.where(drive, home_chunks, jnp.where(deferring, defer_chunks, vla_chunks))
+    )
+    # Verifier-off rows keep STOP as the VLA gave it.
+    stop = stop | (~on & stop_req)
+
+    veto_left = jnp.where(
+        veto,
+        jnp.asarray(config.veto_drive_queries, jnp.int32) - 1,
+        jnp.where(veto_drive, state.veto_left - 1, jnp.where(accept | force, 0, state.veto_left)),
+    )
+    new_state = VerifierState(
+        confirm=jnp.where(on, confirm, state.confirm).astype(jnp.int32),
+        streak=jnp.where(on, streak, state.streak).astype(jnp.int32),
+        defers=jnp.where(on & defer, state.defers + 1, jnp.where(on, 0, state.defers)).astype(
+            jnp.int32
+        ),
+        veto_left=jnp.where(on, veto_left, state.veto_left).astype(jnp.int32),
+    )
+    decision = VerifierDecision(
+        kind=kind.astype(jnp.int32), chunks=chunks.astype(jnp.int32), stop=stop, reason=reason
+    )
+    return decision, new_state
