@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import ast
 import importlib
+import re
 import subprocess
 from collections import defaultdict
 from pathlib import Path
@@ -125,14 +126,17 @@ def test_nothing_cites_a_file_outside_the_repository():
     for rel in tracked:
         if not rel.endswith((".py", ".md", ".toml")) or rel.startswith("benchmarks/results"):
             continue
+        if rel == "tests/test_structure.py":  # the list above
+            continue
         text = (ROOT / rel).read_text(errors="replace")
         hits += [f"{rel}: {b}" for b in banned if b in text]
     assert not hits, hits
 
 
 def test_the_docs_name_files_that_exist():
-    pattern = r"\b(?:rtnav|envs|kernels|train_reliability|benchmarks|tests)/[\w/]+\.(?:py|json|md)\b"
-    import re
+    pattern = (
+        r"\b(?:rtnav|envs|kernels|train_reliability|benchmarks|tests)/[\w/]+\.(?:py|json|md)\b"
+    )
 
     missing = []
     for doc in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:

@@ -14,7 +14,9 @@ DOC = Path(__file__).resolve().parents[2] / "docs" / "settings.md"
 
 
 def test_the_settings_doc_is_the_schemas_rendering():
-    assert DOC.read_text() == render(), "regenerate: python -m rtnav.settings_doc > docs/settings.md"
+    assert DOC.read_text() == render(), (
+        "regenerate: python -m rtnav.settings_doc > docs/settings.md"
+    )
 
 
 def test_every_table_is_settable_from_toml(tmp_path):
@@ -29,7 +31,9 @@ def test_every_table_is_settable_from_toml(tmp_path):
             continue
         else:
             number = float(default)
-            value = repr(number * 0.5 if number else 0.1) if "." in default else str(int(number) + 1)
+            value = (
+                repr(number * 0.5 if number else 0.1) if "." in default else str(int(number) + 1)
+            )
         path.write_text(f"[{name}]\n{key} = {value}\n")
         s = settings.load(path)
         got = s
