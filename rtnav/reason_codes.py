@@ -49,6 +49,7 @@ class Reason(IntEnum):
     VER_VETO_GUARD_BLOCKED = 307  # veto wanted, reliability guard refused: treated as a defer
     VER_FORCE_GUARD_BLOCKED = 308  # forced stop wanted, reliability guard refused: VLA kept
     VER_OFF = 309  # verifier off for this row: VLA action (STOP included) passed through
+    VER_DEFER_HELD = 310  # deferrals used up, evidence still weak: the STOP is still not executed
 
     # Stuck recovery (rtnav.interfaces.stuck_recovery).
     STUCK_IDLE = 400  # not stuck: VLA action kept

@@ -18,7 +18,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.stats import binomtest
 
-from rtnav.protocol import ProtocolConfig
+from rtnav.protocol import END_STOP, ProtocolConfig
 from rtnav.reason_codes import codes_of, name_of
 
 SUCCESS_RADIUS = ProtocolConfig().success_radius  # m, both legs (docs/method.md, "Protocol")
@@ -224,6 +224,29 @@ def return_given_outbound(
     sr = ns / n if n else float("nan")
     ar = na / n if n else float("nan")
     return ReturnGivenOutbound(n, ns, na, sr, ar, ar - sr, int((~keep).sum()))
+
+
+@dataclass(frozen=True)
+class LetThrough:
+    """Failed Returns (Outbound succeeded) and those that ended on an executed STOP: a STOP
+    the verifier let through (accepted, forced or, in the defect's ablation, accepted after
+    its deferrals) or, on rows without a verifier, the policy's own."""
+
+    n_failed: int
+    n_on_stop: int
+
+
+def let_through_stops(
+    outbound_success, return_success, return_end_reason, infrastructure_failure=None
+) -> LetThrough:
+    """All [N] (end reasons: rtnav.protocol END_*). The paper's online row: 18 of its 22
+    failures ended on such a STOP (docs/method.md, "Headline results")."""
+    out = _bool("outbound_success", outbound_success)
+    ret = _bool("return_success", return_success)
+    end = _vector("return_end_reason", return_end_reason)
+    _same_length(outbound_success=out, return_success=ret, return_end_reason=end)
+    failed = out & ~ret & navigation_rows(infrastructure_failure, out.shape[0])
+    return LetThrough(int(failed.sum()), int((failed & (end == END_STOP)).sum()))
 
 
 # ----------------------------------------------------------------------------- paired tests

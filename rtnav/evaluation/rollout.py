@@ -275,6 +275,7 @@ def post_decision(
         ro.scan_pts,
         ro.scan_mask,
         s.interfaces,
+        measured_pose=pre.true_pose,
     )
     interfaces = select(deciding & in_return, interfaces, ro.interfaces)
     policy_state = select(deciding, policy_new, ro.policy)

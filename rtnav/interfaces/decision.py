@@ -61,12 +61,16 @@ class RowConfig:
     thresholds: jnp.ndarray
     belief: jnp.ndarray  # bool: an online row's estimate comes from the route belief
     turn_margin_deg: jnp.ndarray  # float: the arbiter's turn dead band (ArbiterConfig)
+    streak_home: jnp.ndarray  # bool: the verifier's anchor streak reads the home distance
+    stuck_commanded: jnp.ndarray  # bool: stuck detection on commanded, not measured, motion
+    defer_accepts: jnp.ndarray  # bool: the defect's ablation (verifier, exhausted_accepts)
 
     @classmethod
     def from_arrays(cls, arrays: dict) -> RowConfig:
         """From configurations.row_arrays (arrays without "belief": no belief rows; without
         "turn_margin_deg": the paper's arbiter)."""
-        belief = arrays.get("belief", np.zeros(np.shape(arrays["estimate"]), bool))
+        off = np.zeros(np.shape(arrays["estimate"]), bool)
+        belief = arrays.get("belief", off)
         margin = arrays.get("turn_margin_deg", np.zeros(np.shape(arrays["estimate"])))
         return cls(
             estimate=jnp.asarray(arrays["estimate"], jnp.int32),
@@ -80,6 +84,9 @@ class RowConfig:
             thresholds=jnp.asarray(arrays["thresholds"], jnp.float32),
             belief=jnp.asarray(belief, bool),
             turn_margin_deg=jnp.asarray(margin, jnp.float32),
+            streak_home=jnp.asarray(arrays.get("streak_home", off), bool),
+            stuck_commanded=jnp.asarray(arrays.get("stuck_commanded", off), bool),
+            defer_accepts=jnp.asarray(arrays.get("defer_accepts", off), bool),
         )
 
 
@@ -150,11 +157,13 @@ def after_policy(
     points: jnp.ndarray,
     points_mask: jnp.ndarray,
     config: InterfacesConfig = DEFAULT_INTERFACES,
+    measured_pose: jnp.ndarray | None = None,
 ) -> tuple[Outcome, InterfaceStates]:
     """Run D2, stuck recovery and D3 on a proposal. crumbs [B, K, 2]: anchor positions in the
     odometry frame (the follower's polyline, followed from the estimate's believed pose);
-    odom_pose [B, 3]: dead-reckoned pose (stuck recovery's motion source); points [B, N, 2]
-    body frame + mask (the arbiter's traversability corridor)."""
+    odom_pose [B, 3]: dead-reckoned pose of the commanded actions; measured_pose [B, 3]: the
+    body's measured pose (None: odom_pose), whose net motion stuck recovery reads unless the
+    row's stuck_commanded; points [B, N, 2] body frame + mask (the arbiter's corridor)."""
     follow, follower_state = route_follower.follow(
         states.follower, crumbs, crumb_mask, est.pose, config=config.follower
     )
@@ -174,9 +183,13 @@ def after_policy(
         enabled=rc.arbiter & in_return,
         config=config.arbiter.replace(turn_margin_deg=rc.turn_margin_deg),
     )
+    motion_pose = odom_pose
+    if measured_pose is not None:
+        commanded = rc.stuck_commanded[:, None]
+        motion_pose = jnp.where(commanded, odom_pose, jnp.asarray(measured_pose, jnp.float32))
     stuck, stuck_state = stuck_recovery.recover(
         states.stuck,
-        odom_pose,
+        motion_pose,
         arb.kind,
         arb.chunks,
         est.home_distance,
@@ -191,14 +204,16 @@ def after_policy(
         est.confidence,
         est.home_distance,
         est.home_bearing,
-        # The anchor-close streak needs the robot near home, not merely near an anchor that
-        # lies near home (which would force STOPs up to twice the radius from s0).
-        est.home_distance,
+        # The paper's anchor-close streak reads the distance to the target anchor; streak_home
+        # rows (ours) read the home distance, so an anchor near home is not enough (the
+        # paper's rule forces STOPs up to twice the radius from s0).
+        jnp.where(rc.streak_home, est.home_distance, est.distance),
         est.anchor_from_start,
         guard_ok=est.guard.force_stop & est.guard.stop_veto,
         enabled=rc.verifier & in_return,
         route_bearing=est.bearing,
         config=config.verifier,
+        exhausted_accepts=rc.defer_accepts,
     )
     outcome = Outcome(
         kind=ver.kind,

@@ -15,9 +15,12 @@ If the VLA requests STOP:
   DEFER otherwise (weak evidence; also when the guard refuses a veto: VER_VETO_GUARD_BLOCKED):
        the STOP is NOT executed. The row runs the configured defer action instead (an in-place
        scan turn, or a slow approach towards the estimated home) and the verifier re-decides
-       at the next query. After `max_defers` consecutive deferred requests, the next one is
-       accepted with VER_DEFER_EXHAUSTED, so no row can loop forever. The count resets when
-       the VLA stops requesting STOP or a request is accepted or vetoed.
+       at the next query. A deferred STOP is never accepted: after `max_defers` consecutive
+       deferred requests a request that is still weak is held (VER_DEFER_HELD, the defer
+       action again), so such a row ends only when the evidence turns (accept, veto, force) or
+       its budget runs out, a failure. `exhausted_accepts` rows instead accept it
+       (VER_DEFER_EXHAUSTED): the original system's defect, kept as an ablation. The count
+       resets when the VLA stops requesting STOP or a request is accepted or vetoed.
 If the VLA does not request STOP:
   FORCE (STOP executed) on home support and guard passed (VER_FORCE_GUARD_BLOCKED if refused);
   VER_VETO_DRIVE while a veto drive is running; else VER_NO_STOP_REQUEST (VLA action kept).
@@ -52,7 +55,7 @@ class VerifierConfig:
     anchor_radius: float = 3.0  # m; target anchor's own distance from the start for the streak
     confirm_needed: int = 3  # confirm counter that forces / supports a STOP
     streak_needed: int = 2  # anchor-close streak that forces / supports a STOP
-    max_defers: int = 4  # consecutive deferred STOP requests before DEFER_EXHAUSTED accepts
+    max_defers: int = 4  # consecutive deferred STOP requests before they are held (or accepted)
     defer_mode: int = DEFER_SCAN  # DEFER_SCAN or DEFER_APPROACH
     defer_scan_chunks: int = 3  # turn left 45 degree per deferred request (4 defers = 180 deg)
     veto_drive_queries: int = 3  # queries driven towards home after a veto (veto query included)
@@ -127,6 +130,7 @@ def verify(
     enabled: jnp.ndarray | None = None,
     config: VerifierConfig = DEFAULT_VERIFIER,
     route_bearing: jnp.ndarray | None = None,
+    exhausted_accepts: jnp.ndarray | bool = False,
 ) -> tuple[VerifierDecision, VerifierState]:
     """One Return query per row (jittable); rules in the module docstring.
 
@@ -135,8 +139,9 @@ def verify(
     anchor_distance [B] m: estimated distance to the target anchor; anchor_from_start [B] m:
     that anchor's own distance from the start; guard_ok [B] (None: True); enabled [B] (None:
     True); route_bearing [B] rad: the route's target anchor, which veto drives and defer
-    approaches head for under DRIVE_ROUTE (None: home_bearing). Non-finite estimates count as
-    weak evidence. Returns (decision, new state).
+    approaches head for under DRIVE_ROUTE (None: home_bearing); exhausted_accepts [B] or
+    scalar bool: accept a weak request after max_defers deferrals (the defect's ablation).
+    Non-finite estimates count as weak evidence. Returns (decision, new state).
     """
     vla_kind = jnp.asarray(vla_kind, jnp.int32)
     vla_chunks = jnp.asarray(vla_chunks, jnp.int32)
@@ -164,7 +169,9 @@ def verify(
     want_veto = stop_req & ~accept & high & far_home
     veto = want_veto & trusted
     weak = stop_req & ~accept & ~veto
-    exhausted = weak & (state.defers >= config.max_defers)
+    used_up = weak & (state.defers >= config.max_defers)
+    exhausted = used_up & jnp.asarray(exhausted_accepts, bool)
+    held = used_up & ~exhausted
     defer = weak & ~exhausted
     want_force = ~stop_req & support
     force = want_force & trusted
@@ -172,12 +179,24 @@ def verify(
 
     R = Reason
     reason = jnp.select(
-        [~on, accept, veto, exhausted, defer & want_veto, defer, force, want_force, veto_drive],
+        [
+            ~on,
+            accept,
+            veto,
+            exhausted,
+            held,
+            defer & want_veto,
+            defer,
+            force,
+            want_force,
+            veto_drive,
+        ],
         [
             R.VER_OFF,
             R.VER_ACCEPT,
             R.VER_VETO,
             R.VER_DEFER_EXHAUSTED,
+            R.VER_DEFER_HELD,
             R.VER_VETO_GUARD_BLOCKED,
             R.VER_DEFER,
             R.VER_FORCE,

@@ -175,3 +175,17 @@ def test_bad_input():
         ndtw([(0, 0)], np.zeros((0, 2)))
     with pytest.raises(ValueError, match=">= 0"):
         spl([1], [-1.0], [1.0])
+
+
+def test_let_through_counts_failed_returns_ending_on_a_stop():
+    from rtnav.evaluation.metrics import let_through_stops
+    from rtnav.protocol import END_BUDGET, END_INFRASTRUCTURE, END_STOP
+
+    out = [True, True, True, True, False, True]
+    ret = [True, False, False, False, False, False]
+    end = [END_STOP, END_STOP, END_BUDGET, END_STOP, END_STOP, END_INFRASTRUCTURE]
+    infra = [False, False, False, False, False, True]
+    lt = let_through_stops(out, ret, end, infra)
+    # Failed Returns after a successful Outbound: rows 1-3 (row 5 is infrastructure, row 4's
+    # Outbound failed); two of them ended on an executed STOP.
+    assert (lt.n_failed, lt.n_on_stop) == (3, 2)

@@ -1,5 +1,5 @@
-"""Terminal verifier (D3): every outcome from docs/method.md, "Interfaces", the DEFER defect and its
-bound, the veto drive, jit and batching."""
+"""Terminal verifier (D3): every outcome from docs/method.md, "Interfaces", a deferred STOP never
+accepted (and the original defect as an ablation), the veto drive, jit and batching."""
 
 import jax
 import jax.numpy as jnp
@@ -35,6 +35,7 @@ DEFAULTS = dict(
     streak=0,
     defers=0,
     veto_left=0,
+    accepts=False,  # exhausted_accepts: the defect's ablation
 )
 
 # (overrides of DEFAULTS, expected reason, expected executed (kind, chunks), expected new state
@@ -48,7 +49,13 @@ TABLE = [
     (dict(vla=(STOP, 0), home=4.0, home_bearing=-25.0), R.VER_VETO, (RIGHT, 2), (0, 0, 0, 2)),
     (dict(vla=(STOP, 0), conf=0.49), R.VER_DEFER, (LEFT, 3), (0, 0, 1, 0)),
     (dict(vla=(STOP, 0), conf=0.2, home=9.0), R.VER_DEFER, (LEFT, 3), (0, 0, 1, 0)),
-    (dict(vla=(STOP, 0), conf=0.2, defers=4), R.VER_DEFER_EXHAUSTED, (STOP, 0), (0, 0, 0, 0)),
+    (dict(vla=(STOP, 0), conf=0.2, defers=4), R.VER_DEFER_HELD, (LEFT, 3), (0, 0, 5, 0)),
+    (
+        dict(vla=(STOP, 0), conf=0.2, defers=4, accepts=True),
+        R.VER_DEFER_EXHAUSTED,
+        (STOP, 0),
+        (0, 0, 0, 0),
+    ),
     (dict(vla=(STOP, 0), home=4.0, guard=False), R.VER_VETO_GUARD_BLOCKED, (LEFT, 3), (0, 0, 1, 0)),
     # weak confidence, but anchor support near the start accepts the request
     (
@@ -110,6 +117,7 @@ def _pack(rows):
         anchor_from_start=col("anchor_from_start"),
         guard_ok=col("guard", bool),
         enabled=col("enabled", bool),
+        exhausted_accepts=col("accepts", bool),
     )
     return state, args
 
@@ -134,12 +142,12 @@ def test_table_covers_every_verifier_code():
     assert {row[1] for row in TABLE} == set(codes_of("verifier"))
 
 
-def _run(verify_jit, steps, config=DEFAULT_VERIFIER, state=None):
+def _run(verify_jit, steps, config=DEFAULT_VERIFIER, state=None, exhausted_accepts=False):
     """Feed one row a sequence of dicts (overrides of DEFAULTS); returns reasons and stops."""
     state = init_state(1) if state is None else state
     reasons, stops, actions = [], [], []
     for step in steps:
-        _, args = _pack([(step,)])
+        _, args = _pack([({**step, "accepts": exhausted_accepts},)])
         d, state = verify_jit(state, **args, config=config)
         reasons.append(R(int(d.reason[0])))
         stops.append(bool(d.stop[0]))
@@ -147,9 +155,20 @@ def _run(verify_jit, steps, config=DEFAULT_VERIFIER, state=None):
     return reasons, stops, actions
 
 
-def test_deferred_stop_is_not_accepted_until_the_bound(verify_jit):
+def test_a_deferred_stop_is_never_accepted(verify_jit):
     weak_stop = dict(vla=(STOP, 0), conf=0.2)
-    reasons, stops, actions = _run(verify_jit, [weak_stop] * 5)
+    reasons, stops, actions = _run(verify_jit, [weak_stop] * 12)
+    assert reasons == [R.VER_DEFER] * 4 + [R.VER_DEFER_HELD] * 8
+    assert not any(stops)
+    assert all(a == (LEFT, 3) for a in actions)  # the in-place scan goes on
+    # Evidence that turns still decides: a confident request near home is accepted.
+    reasons, stops, _ = _run(verify_jit, [weak_stop] * 6 + [dict(vla=(STOP, 0))])
+    assert reasons[-1] == R.VER_ACCEPT and stops[-1]
+
+
+def test_the_defect_ablation_accepts_after_the_bound(verify_jit):
+    weak_stop = dict(vla=(STOP, 0), conf=0.2)
+    reasons, stops, actions = _run(verify_jit, [weak_stop] * 5, exhausted_accepts=True)
     assert reasons == [R.VER_DEFER] * 4 + [R.VER_DEFER_EXHAUSTED]
     assert stops == [False] * 4 + [True]
     assert all(a == (LEFT, 3) for a in actions[:4])  # in-place scan, 4 x 45 = 180 degree
@@ -166,9 +185,12 @@ def test_defer_count_is_consecutive(verify_jit):
 @pytest.mark.parametrize("max_defers", [0, 1, 7])
 def test_defer_bound_is_configurable(verify_jit, max_defers):
     cfg = VerifierConfig(max_defers=max_defers)
-    reasons, stops, _ = _run(verify_jit, [dict(vla=(STOP, 0), conf=0.2)] * (max_defers + 1), cfg)
+    steps = [dict(vla=(STOP, 0), conf=0.2)] * (max_defers + 1)
+    reasons, stops, _ = _run(verify_jit, steps, cfg, exhausted_accepts=True)
     assert reasons == [R.VER_DEFER] * max_defers + [R.VER_DEFER_EXHAUSTED]
     assert stops == [False] * max_defers + [True]
+    reasons, stops, _ = _run(verify_jit, steps, cfg)
+    assert reasons == [R.VER_DEFER] * max_defers + [R.VER_DEFER_HELD] and not any(stops)
 
 
 @settings(max_examples=40, deadline=None)
@@ -179,20 +201,22 @@ def test_defer_bound_is_configurable(verify_jit, max_defers):
         max_size=14,
     )
 )
-def test_stop_executes_only_on_accept_force_or_exhaustion(verify_jit, seq):
+def test_stop_executes_only_on_accept_or_force(verify_jit, seq):
     steps = [
         dict(vla=(STOP, 0) if s else (FORWARD, 1), conf=c, home=h, guard=g) for s, c, h, g in seq
     ]
     reasons, stops, actions = _run(verify_jit, steps)
     streak = 0
     for reason, stop, action in zip(reasons, stops, actions, strict=True):
-        terminal = {R.VER_ACCEPT, R.VER_FORCE, R.VER_DEFER_EXHAUSTED}
+        terminal = {R.VER_ACCEPT, R.VER_FORCE}
         assert stop == (reason in terminal) == (action[0] == STOP)
-        if reason in (R.VER_DEFER, R.VER_VETO_GUARD_BLOCKED):
+        deferred = (R.VER_DEFER, R.VER_VETO_GUARD_BLOCKED, R.VER_DEFER_HELD)
+        if reason in deferred:
             assert not stop
-        # Never more than max_defers consecutive deferred requests.
-        streak = streak + 1 if reason in (R.VER_DEFER, R.VER_VETO_GUARD_BLOCKED) else 0
-        assert streak <= VerifierConfig().max_defers
+        # Held only after max_defers consecutive deferred requests.
+        if reason == R.VER_DEFER_HELD:
+            assert streak >= VerifierConfig().max_defers
+        streak = streak + 1 if reason in deferred else 0
         if stop:
             break
 

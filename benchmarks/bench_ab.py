@@ -1,0 +1,128 @@
+"""A/B of configuration rows on the same episodes: a rule of the paper against its departure
+(or ablation), each pair in one run so both Returns start from the same Outbound.
+
+    rtnav eval --configs online,online:defer_accepts=on,online:stuck_commanded=on \\
+        --episodes 48 --seed 0 --out runs/ab
+    python -m benchmarks.bench_ab --run runs/ab \\
+        --pairs "online~online:defer_accepts=on,online~online:stuck_commanded=on" \\
+        --out benchmarks/results/paper_rules_ab_cpu.json
+
+Per row: Outbound count, SR and AR of the Return given Outbound, failures that ended on an
+executed STOP (`let_through_stops`, the paper's 18 of 22), the decision figures of
+benchmarks.bench_belief (authorised fraction, override correctness, registrations per
+decision); per pair (A = the paper's rule, B = the other): the paired exact McNemar test on
+the Returns whose Outbound succeeded, with the discordant counts and a 95 % interval of the SR
+difference. The run's resolved settings and its policy are copied into the result.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.bench_belief import _tables, decision_figures, paired_gap_ci
+from benchmarks.common import environment, write_result
+
+
+def row_figures(episodes: dict, steps: dict, name: str) -> dict:
+    from rtnav.evaluation import metrics
+    from rtnav.evaluation.table1 import table_one
+
+    (row,) = table_one(episodes, [name])
+    sel = episodes["configuration"] == name
+    lt = metrics.let_through_stops(
+        episodes["outbound_success"][sel].astype(bool),
+        episodes["return_success"][sel].astype(bool),
+        episodes["return_end_reason"][sel],
+        episodes["infrastructure_failure"][sel].astype(bool),
+    )
+    return {
+        "outbound": row["outbound"],
+        "episodes": row["episodes"],
+        "sr": row["sr"],
+        "ar": row["ar"],
+        "successes": row["successes"],
+        "failed_returns": lt.n_failed,
+        "failures_ending_on_a_stop": lt.n_on_stop,
+        **decision_figures(steps, name),
+    }
+
+
+def pair_figures(episodes: dict, a: str, b: str) -> dict:
+    from rtnav.evaluation import metrics
+
+    def ordered(name):
+        sel = episodes["configuration"] == name
+        order = np.argsort(episodes["episode_id"][sel])
+        return {k: episodes[k][sel][order] for k in ("episode_id", "outbound_success",
+                                                     "return_success")}  # fmt: skip
+
+    ra, rb = ordered(a), ordered(b)
+    if not np.array_equal(ra["episode_id"], rb["episode_id"]):
+        raise SystemExit(f"rows {a} and {b} do not hold the same episodes")
+    test = metrics.paired_return_test(
+        ra["outbound_success"].astype(bool), ra["return_success"].astype(bool),
+        rb["outbound_success"].astype(bool), rb["return_success"].astype(bool),
+    )  # fmt: skip
+    return {
+        "a": a,
+        "b": b,
+        "returns": test.n,
+        "a_only": test.only_a,
+        "b_only": test.only_b,
+        "mcnemar_p": test.p_value,
+        "sr_gap_a_minus_b_ci95": paired_gap_ci(test.only_a, test.only_b, test.n),
+    }
+
+
+def _pairs(text: str, names: list[str]) -> list[tuple[str, str]]:
+    """'A~B,C~D' (A: the paper's rule) -> [(A, B), ...]; names must be rows of the run."""
+    out = []
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        a, sep, b = item.partition("~")
+        if not sep or a not in names or b not in names:
+            raise SystemExit(f"pair {item!r} is not A~B with both rows in the run ({names})")
+        out.append((a, b))
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--run", required=True, help="run directory of rtnav eval")
+    ap.add_argument("--pairs", required=True, help="A~B,...: A the paper's rule, B the other")
+    ap.add_argument("--out", required=True, help="JSON result")
+    ap.add_argument("--note", default="", help="what the pairs measure (kept in the result)")
+    args = ap.parse_args()
+    root = Path(args.run)
+    episodes, steps = _tables(root)
+    names = list(dict.fromkeys(episodes["configuration"].tolist()))
+    pairs = _pairs(args.pairs, names)
+    config = json.loads((root / "config.json").read_text())
+    result = {
+        "benchmark": "paired A/B of configuration rows",
+        "note": args.note,
+        "run": str(root),
+        "policy": config.get("policy"),
+        "body": config.get("body"),
+        "settings": config,
+        "rows": {n: row_figures(episodes, steps, n) for n in names},
+        "pairs": [pair_figures(episodes, a, b) for a, b in pairs],
+        "environment": environment(),
+    }
+    path = write_result(args.out, result)
+    for p in result["pairs"]:
+        ra, rb = result["rows"][p["a"]], result["rows"][p["b"]]
+        print(
+            f"{p['a']} vs {p['b']}: SR {ra['sr']:.3f} vs {rb['sr']:.3f} over {p['returns']} "
+            f"Returns, discordant {p['a_only']}/{p['b_only']}, p = {p['mcnemar_p']:.3g}; "
+            f"failures ending on a STOP {ra['failures_ending_on_a_stop']}/{ra['failed_returns']}"
+            f" vs {rb['failures_ending_on_a_stop']}/{rb['failed_returns']}"
+        )
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
