@@ -124,7 +124,8 @@ DEFAULT_GUARD = GuardConfig()
 
 @struct.dataclass
 class GuardState:
-    """vetoes: [B] int32 consecutive vetoed promotion requests; failed_open: [B] bool."""
+    """vetoes: [B] int32 consecutive vetoed route-state updates (promotions and relocalisation
+    jumps); failed_open: [B] bool."""
 
     vetoes: jax.Array
     failed_open: jax.Array

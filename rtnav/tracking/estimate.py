@@ -58,7 +58,7 @@ class RouteEstimate:
     dx: jax.Array  # m, target anchor in the body frame (forward)
     dy: jax.Array  # m (left)
     remaining: jax.Array  # m: distance + the target's cumulative distance from the start
-    home_distance: jax.Array  # m to anchor 0 (s0) through the anchor chain
+    home_distance: jax.Array  # m, straight-line distance to anchor 0 (s0)
     home_bearing: jax.Array  # rad, body frame
     anchor_from_start: jax.Array  # m: the target anchor's own distance from anchor 0
     pose: jax.Array  # [B, 3] believed robot pose in the memory's odometry frame
