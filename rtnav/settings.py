@@ -73,8 +73,9 @@ class EvalSettings:
     # episodes x 264/50 candidate routes); "all": the unselected procedural pool.
     cohort: str = "selected"
     # Reliability model of the online rows: "default" (the bundled trained model,
-    # rtnav/reliability/reliability_model; the heuristic stand-in if none is bundled), "heuristic",
-    # or the path of a checkpoint written by `rtnav reliability train`.
+    # rtnav/reliability/reliability_model; an error when none is bundled or it cannot be read),
+    # "heuristic" (the hand-written stand-in, only when named), or the path of a checkpoint
+    # written by `rtnav reliability train`.
     reliability: str = "default"
     runner: RunnerConfig = field(default_factory=RunnerConfig)
     protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
@@ -88,8 +89,9 @@ class EvalSettings:
     # The Oracle rows' target rule (which anchor the oracle estimate points at).
     oracle: OracleTargetConfig = field(default_factory=OracleTargetConfig)
     kinematic: KinematicConfig = field(default_factory=KinematicConfig)
-    # "kinematic": the fast calibrated stand-in; "go2": the MJX Go2 (settings in [go2]; its
-    # controller is the learned policy when bundled, else the trot controller).
+    # "kinematic": the fast stand-in (planar velocity servos); "go2": the MJX Go2 (settings in
+    # [go2]; it walks under its trained policy, an error without one, unless [go2] controller =
+    # "gait" names the hand-built trot controller).
     body: str = "kinematic"
     go2: Go2Config = field(default_factory=Go2Config)
     remote: RemoteServersConfig = field(default_factory=RemoteServersConfig)
@@ -130,22 +132,58 @@ def _replace(obj, values: dict, where: str):
             if not isinstance(value, dict):
                 raise ValueError(f"setting {where}{key} must be a table")
             changes[key] = _replace(current, value, f"{where}{key}.")
-        elif isinstance(current, tuple):
-            changes[key] = tuple(value)
         else:
-            changes[key] = type(current)(value) if current is not None else value
+            changes[key] = _typed(current, value, f"{where}{key}")
     return dataclasses.replace(obj, **changes)
 
 
+def _typed(current, value, name: str):
+    """value as the type of the default `current`; ValueError naming the setting otherwise
+    (a TOML string is never read as a bool or a number)."""
+    if current is None:
+        return value
+    kind = type(current)
+    if isinstance(current, tuple):
+        if not isinstance(value, list | tuple):
+            raise ValueError(f"setting {name} must be a list, got {value!r}")
+        return tuple(value)
+    if isinstance(current, bool):
+        ok = isinstance(value, bool)
+    elif isinstance(current, int):
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif isinstance(current, float):
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+    elif isinstance(current, str):
+        ok = isinstance(value, str)
+    else:
+        return value
+    if not ok:
+        raise ValueError(f"setting {name} must be {kind.__name__}, got {value!r}")
+    return kind(value)
+
+
+def _merged(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merged(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
 def load(path: Path | None = None, overrides: dict | None = None) -> EvalSettings:
-    """Defaults <- TOML file at path <- overrides (top-level keys)."""
-    settings = EvalSettings()
+    """Defaults <- TOML file at path <- overrides, merged before anything is validated (a
+    file's value that only the command line completes is no error); ValueError names the
+    setting that is wrong."""
+    data = {}
     if path is not None:
         try:
             data = tomllib.loads(Path(path).read_text())
         except tomllib.TOMLDecodeError as err:
             raise ValueError(f"{path}: not valid TOML ({err})") from None
-        settings = _replace(settings, data, "")
+        except OSError as err:
+            raise ValueError(f"{path}: cannot read the settings file ({err.strerror})") from None
     if overrides:
-        settings = _replace(settings, {k: v for k, v in overrides.items() if v is not None}, "")
-    return settings
+        data = _merged(data, {k: v for k, v in overrides.items() if v is not None})
+    return _replace(EvalSettings(), data, "")

@@ -38,8 +38,26 @@ def _atomic_bytes(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
+def strict(obj):
+    """obj with every non-finite float (NaN, inf) as None, so the JSON is strict: readers that
+    follow the JSON standard reject a bare NaN."""
+    if isinstance(obj, dict):
+        return {k: strict(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [strict(v) for v in obj]
+    if isinstance(obj, float | np.floating):
+        return float(obj) if np.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
 def write_json(path: Path, obj) -> None:
-    _atomic_bytes(Path(path), (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+    """Strict JSON (non-finite numbers as null), written atomically."""
+    text = json.dumps(strict(obj), indent=2, sort_keys=True, allow_nan=False) + "\n"
+    _atomic_bytes(Path(path), text.encode())
 
 
 def write_parquet(path: Path, columns: dict[str, np.ndarray]) -> None:

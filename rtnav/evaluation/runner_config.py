@@ -16,3 +16,9 @@ class RunnerConfig:
     batch_episodes: int = 16  # episodes per batch
     block_chunks: int = 20  # chunks per compiled block (host checks between blocks)
     seed: int = 0  # base PRNG seed of the run
+
+    def __post_init__(self) -> None:
+        for name in ("batch_episodes", "block_chunks"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"runner.{name} must be an integer >= 1, got {value!r}")

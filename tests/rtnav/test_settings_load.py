@@ -1,0 +1,65 @@
+"""Loading settings: a wrong value names its key, a TOML string is never read as a bool or a
+number, the runner's sizes are checked, the file and the command line are merged before
+anything is validated, and result JSON is strict (no bare NaN)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from rtnav import settings
+from rtnav.evaluation.results import write_json
+
+
+def _load(tmp_path, text, overrides=None):
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    return settings.load(path, overrides)
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ('[runner]\nbatch_episodes = "4"\n', "runner.batch_episodes must be int"),
+        ("[runner]\nbatch_episodes = 0\n", "runner.batch_episodes must be an integer >= 1"),
+        ("[runner]\nblock_chunks = -3\n", "runner.block_chunks must be an integer >= 1"),
+        ("[interfaces.verifier]\nmax_defers = 2.5\n", "interfaces.verifier.max_defers must be int"),
+        ('[lidar]\nrange_noise = "0.1"\n', "lidar.range_noise must be float"),
+        ('[go2]\nlevel_sensor = "false"\n', "go2.level_sensor must be bool"),
+        ("episodes = true\n", "episodes must be int"),
+        ("configurations = 3\n", "configurations must be a list"),
+    ],
+)
+def test_a_wrong_value_names_its_key(tmp_path, text, message):
+    with pytest.raises(ValueError, match=message):
+        _load(tmp_path, text)
+
+
+def test_file_and_command_line_are_merged_before_validation(tmp_path):
+    # The file asks for the remote policy, the command line gives its servers.
+    s = _load(tmp_path, 'policy = "remote"\n', {"remote": {"servers": ["localhost:9"]}})
+    assert s.policy == "remote" and s.remote.servers == ("localhost:9",)
+    s = _load(tmp_path, "episodes = 64\n[runner]\nbatch_episodes = 8\n", {"episodes": 4})
+    assert s.episodes == 4 and s.runner.batch_episodes == 8
+    assert _load(tmp_path, "[protocol]\nreturn_budget_s = 120\n").protocol.return_budget_s == 120.0
+
+
+def test_a_missing_settings_file_is_a_one_line_error(tmp_path):
+    with pytest.raises(ValueError, match="cannot read the settings file"):
+        settings.load(tmp_path / "nope.toml")
+
+
+def test_result_json_is_strict(tmp_path):
+    path = tmp_path / "summary.json"
+    write_json(
+        path, {"sr": float("nan"), "rows": [1.0, math.inf, np.float32(0.5)], "n": np.int64(3)}
+    )
+
+    def refuse(token):
+        raise AssertionError(f"non-standard JSON token {token}")
+
+    back = json.loads(path.read_text(), parse_constant=refuse)
+    assert back == {"sr": None, "rows": [1.0, None, 0.5], "n": 3}
