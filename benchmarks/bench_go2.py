@@ -9,9 +9,9 @@ versions.
 Physics: the training model (Go2 on a floor, home-pose targets, feet in contact), B rows of
 `--physics-steps` steps per jitted call; MuJoCo C runs the same model and batch through
 mujoco.rollout on every host core. Tracking and falls run the walker `--controller` picks:
-"policy" (the bundled learned policy or --policy; without one those sections say so and hold
-no figures), "gait" (the model-based trot controller, rtnav.envs.go2.gait) or "auto" (the
-learned policy when there is one, else the trot controller). The JSON says which ran.
+"policy" (the default: the bundled learned policy or --policy; without one those sections say
+so and hold no figures) or "gait" (the hand-built trot controller, rtnav.envs.go2.gait, only
+when named). The JSON says which ran.
 """
 
 from __future__ import annotations
@@ -149,9 +149,7 @@ def main() -> None:
     ap.add_argument("--c-steps", type=int, default=100, help="MuJoCo C steps per row")
     ap.add_argument("--no-c", action="store_true", help="skip MuJoCo C")
     ap.add_argument("--policy", default=None, help="policy folder (default: the bundled one)")
-    ap.add_argument(
-        "--controller", default="auto", choices=("auto", "policy", "gait"), help="the walker"
-    )
+    ap.add_argument("--controller", default="policy", choices=("policy", "gait"), help="the walker")
     ap.add_argument("--track-batch", type=int, default=16, help="rows per NaVILA command")
     ap.add_argument("--track-seconds", type=float, default=4.0)
     ap.add_argument("--track-settle", type=float, default=1.0)
@@ -185,9 +183,6 @@ def main() -> None:
     tracking = falls = None
     policy = None
     controller = args.controller
-    if controller == "auto":
-        has = bool(args.policy) or policy_io.has_bundled_policy()
-        controller = "policy" if has else "gait"
     if controller == "gait":
         policy = gait.GaitConfig()
     else:

@@ -2,9 +2,10 @@
 
 Per 0.5 s command chunk every row runs 25 control steps (50 Hz) of 4 physics steps (0.005 s);
 the policy (rtnav.envs.go2.policy_io) sees the observation it was trained on, with the chunk's
-command. Go2Config.controller picks the walker: "policy" (the learned policy), "gait" (the
-model-based trot controller of rtnav.envs.go2.gait) or "auto" (the learned policy when one is
-bundled or given, else the trot controller). The trunk carries the LiDAR (sensor_origin uses
+command. Go2Config.controller picks the walker: "policy" (the learned policy, the default; an
+error when there is none: no silent fallback) or "gait" (the hand-built trot controller of
+rtnav.envs.go2.gait, a stand-in for a trained policy, only when asked for by name). The body's
+`controller` and `description` say which one runs. The trunk carries the LiDAR (sensor_origin uses
 its full 3-D pose, so the scan tilts with the trunk). Contacts between the trunk spheres and
 the scene's boxes are counted per physics step. A row falls when its trunk drops below
 FallLimits.min_height, tilts past FallLimits.min_up_z or the physics goes non-finite: the row
@@ -37,7 +38,7 @@ from rtnav.envs.go2.mjcf import (
 )
 from rtnav.envs.world import World, default_row_batch, map_rows, row_model
 
-CONTROLLERS = ("auto", "policy", "gait")
+CONTROLLERS = ("policy", "gait")
 
 
 @dataclass(frozen=True)
@@ -48,9 +49,9 @@ class Go2Config:
     chunk: float = 0.5  # s, one command chunk
     fall: bs.FallLimits = field(default_factory=bs.FallLimits)
     policy_dir: str | None = None  # None: the policy bundled in rtnav/envs/go2/policy
-    # "policy": the learned policy (an error without one); "gait": the trot controller;
-    # "auto": the learned policy when one is bundled (or policy_dir given), else the gait.
-    controller: str = "auto"
+    # "policy": the learned policy (bundled, or policy_dir; an error without one); "gait": the
+    # hand-built trot controller, a stand-in for a trained policy (only when named).
+    controller: str = "policy"
     gait: gait.GaitConfig = field(default_factory=gait.GaitConfig)
     row_batch: int | None = -1  # rows vectorised together (None: all; -1: backend default)
     # True: the sensor keeps the trunk's position and heading but stays level (a gimballed
@@ -78,19 +79,17 @@ class Go2Body:
         if c.controller not in CONTROLLERS:
             raise ValueError(f"controller must be one of {CONTROLLERS}, not {c.controller!r}")
         folder = Path(c.policy_dir) if c.policy_dir else policy_io.bundled_policy_dir()
-        use_gait = c.controller == "gait" or (
-            c.controller == "auto"
-            and policy is None
-            and not c.policy_dir
-            and not policy_io.has_bundled_policy()
-        )
+        use_gait = c.controller == "gait"
         self.controller = "gait" if use_gait else "policy"
         if use_gait:
             self.policy = None
             self.ctrl_dt = c.gait.ctrl_dt
             # last_action keeps the policy's units, so a state reads the same either way.
             self.action_scale = policy_io.PolicyMeta.__dataclass_fields__["action_scale"].default
-            self.description = "Go2 (MJX) walking with the model-based trot controller"
+            self.description = (
+                "Go2 (MJX) walking with the hand-built trot controller (a stand-in for a trained "
+                "locomotion policy)"
+            )
         else:
             if policy is None:
                 try:

@@ -238,25 +238,24 @@ def calibrate_command(
     seed: int = typer.Option(0),
     out: Path = typer.Option(None, help="write the JSON here (default: stdout)"),
     controller: str = typer.Option(
-        "auto",
-        help="policy (the learned policy), gait (the trot controller) or auto (the learned "
-        "policy when there is one, else the trot controller)",
+        "policy",
+        help="policy (the learned policy: an error without one) or gait (the hand-built trot "
+        "controller, a stand-in, only when named)",
     ),
 ) -> None:
     from rtnav.envs.go2 import calibrate, gait, policy_io
 
-    if controller not in ("auto", "policy", "gait"):
-        fail(f"--controller must be auto, policy or gait, not {controller!r}")
+    if controller not in ("policy", "gait"):
+        fail(f"--controller must be policy or gait, not {controller!r}")
     folder = policy or policy_io.bundled_policy_dir()
-    if controller == "auto":
-        controller = "policy" if policy or policy_io.has_bundled_policy() else "gait"
     if controller == "gait":
         loaded = gait.GaitConfig()
     else:
         try:
             loaded = policy_io.load_policy(folder)
         except (FileNotFoundError, ValueError) as err:
-            fail(f"{err} (train one with `rtnav locomotion train`)")
+            first = str(err).splitlines()[0] if str(err) else type(err).__name__
+            fail(f"{first} (train one with `rtnav locomotion train`, or --controller gait)")
     if rows < 1 or chunks < 2:
         fail("need rows >= 1 and chunks >= 2")
     result = calibrate.calibrate(loaded, rows=rows, chunks=chunks, seed=seed)
