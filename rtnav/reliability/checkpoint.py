@@ -232,15 +232,24 @@ def load_log_reliability(schema: FeatureSchema | None = None) -> LearnedReliabil
     return load_reliability(LOG_CHECKPOINT, schema)
 
 
-def online_model(schema: FeatureSchema):
-    """The reliability model of the online configuration: the committed trained default
-    (checked against schema: a mismatch raises SchemaMismatch), or, while none is committed,
-    `rtnav.reliability.guard.HeuristicReliability` (its `name` says it is the stand-in)."""
-    from rtnav.reliability.guard import HeuristicReliability
-
+def online_model(schema: FeatureSchema) -> LearnedReliability:
+    """The reliability model of the online configuration: the committed trained default,
+    checked against schema (a mismatch raises SchemaMismatch). Never a silent stand-in: with
+    no model bundled, or one that cannot be read, CheckpointError names the choices (the
+    heuristic stand-in, `rtnav.reliability.guard.HeuristicReliability`, only when named)."""
+    choices = (
+        "name one: `--reliability PATH` (a checkpoint) or `--reliability heuristic` (the "
+        "hand-written stand-in)"
+    )
     if not DEFAULT_CHECKPOINT.is_dir():
-        return HeuristicReliability()
-    return load_reliability(DEFAULT_CHECKPOINT, schema)
+        raise CheckpointError(
+            f"no trained reliability model is bundled ({DEFAULT_CHECKPOINT} is absent): train "
+            f"one with `rtnav reliability train`, or {choices}"
+        )
+    try:
+        return load_reliability(DEFAULT_CHECKPOINT, schema)
+    except CheckpointError as err:
+        raise CheckpointError(f"the bundled reliability model: {err}; {choices}") from err
 
 
 __all__ = [

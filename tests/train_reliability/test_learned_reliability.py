@@ -162,13 +162,14 @@ def test_default_checkpoint_and_online_model(monkeypatch, tmp_path, saved, small
     import shutil
 
     import rtnav.reliability.checkpoint as lr
-    from rtnav.reliability.guard import HeuristicReliability
     from rtnav.tracking.tracker_features import decision_schema
 
     monkeypatch.setattr(lr, "DEFAULT_CHECKPOINT", tmp_path / "absent")
     with pytest.raises(CheckpointError, match="no trained reliability model is bundled"):
         load_default_reliability()
-    assert isinstance(lr.online_model(decision_schema()), HeuristicReliability)
+    # No silent stand-in: the online model without a bundled one is an error naming the choices.
+    with pytest.raises(CheckpointError, match="--reliability heuristic"):
+        lr.online_model(decision_schema())
     shutil.copytree(saved, tmp_path / "bundled")
     monkeypatch.setattr(lr, "DEFAULT_CHECKPOINT", tmp_path / "bundled")
     assert lr.online_model(small_rows.schema).name == "learned_mlp"
