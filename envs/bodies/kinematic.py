@@ -4,6 +4,10 @@ The base is a 0.30 m sphere on two slide joints and a yaw hinge, so MJX's contac
 it out of walls while velocity actuators track the command with a first-order lag
 (time constant = mass / kv). Each chunk's executed velocity carries seeded noise: a
 multiplicative gain error and an additive offset per axis, drawn once per chunk (drift).
+
+It is a STAND-IN for a legged robot: no legs, contact gait, slip or falls, and its defaults
+(lag, noise) are not a fit to a trained Go2 (`rtnav locomotion calibrate` measures such a
+fit; none is applied). `description` says so wherever results are read.
 """
 
 from __future__ import annotations
@@ -47,6 +51,11 @@ class KinematicBody:
     """Planar velocity-servoed base; see the module docstring."""
 
     name = "kinematic"
+    controller = None  # velocity servos, no walker
+    description = (
+        "kinematic stand-in (a planar base on velocity servos in MJX, not a legged robot; its "
+        "lag and noise are not fitted to a trained Go2)"
+    )
 
     def __init__(self, config: KinematicConfig | None = None):
         self.config = config or KinematicConfig()

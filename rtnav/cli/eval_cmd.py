@@ -41,13 +41,15 @@ def eval_command(
     ),
     reliability: str = typer.Option(
         None,
-        help="reliability model of the online rows: default (the bundled trained model), "
-        "heuristic (the hand-written stand-in) or a checkpoint directory [default: default]",
+        help="reliability model of the online rows: default (the bundled trained model; an "
+        "error when there is none), heuristic (the hand-written stand-in) or a checkpoint "
+        "directory [default: default]",
     ),
     body: str = typer.Option(
         None,
-        help="kinematic (the fast calibrated stand-in) or go2 (the MJX Go2: its learned "
-        "policy when bundled, else the trot controller; [go2] settings) [default: kinematic]",
+        help="kinematic (the fast stand-in) or go2 (the MJX Go2 under its trained locomotion "
+        'policy, an error without one; [go2] settings: controller = "gait" names the '
+        "hand-built trot controller) [default: kinematic]",
     ),
     cohort: str = typer.Option(
         None,
@@ -91,7 +93,9 @@ def eval_command(
     ),
 ) -> None:
     """Run Outbound once per episode, then every configuration's Return from the same
-    Outbound end state; print the paper's Table I and write episode and decision tables."""
+    Outbound end state; print the paper's Table I and write episode and decision tables.
+    config.json, summary.json and Table I name the policy, body (and its controller) and
+    reliability model that ran, and mark the values that were fitted, not predicted."""
 
     from tqdm import tqdm
 
@@ -103,7 +107,7 @@ def eval_command(
     from rtnav.evaluation.episode_pool import episode_pool, episodes_from_file
     from rtnav.evaluation.results import RunDir, write_json
     from rtnav.evaluation.runner import run
-    from rtnav.evaluation.table1 import arbiter_table, format_table, table_one
+    from rtnav.evaluation.table1 import arbiter_table, format_table, summary, table_one
 
     overrides = {
         "family": family, "episodes": episodes, "seed": seed, "policy": policy, "cohort": cohort,
@@ -125,6 +129,10 @@ def eval_command(
     chosen = resolve(list(s.configurations))
     if s.policy == "remote":
         remote_config(s)  # bad endpoints fail here, before the episode pool is built
+    # The body and the reliability model are built before the pool, so a missing Go2 policy or
+    # reliability checkpoint fails at once; neither ever falls back to a stand-in.
+    body_obj = build.make_body(s)
+    reliability_obj = build.reliability_model(s)
     if episodes_file is not None:  # validated before anything is written
         pool, scenes = episodes_from_file(episodes_file, s.family, convention)
     elif s.cohort == "selected":
@@ -143,6 +151,16 @@ def eval_command(
     if ray_address is not None:  # every Ray task builds its own engine and policy
         from rtnav.distributed.driver import eval_on_ray
 
+        if s.policy == "remote":
+            from rtnav.policies.remote.remote_policy import describe
+
+            described = {"name": f"remote-{s.remote.protocol}", "fitted": None}
+            described["description"] = describe(remote_config(s))
+        else:
+            described = build.describe_policy(make_policy(s.policy, s))
+        ran = build.stand_ins(s, described, body_obj, reliability_obj)
+        resolved["reliability_model"] = reliability_obj.name
+        resolved["stand_ins"] = ran
         run_dir = eval_on_ray(
             s, resolved, pool, scenes, out, resume, address=ray_address, devices=devices,
             batches_per_shard=shard_batches, node_servers=node_servers,
@@ -153,10 +171,14 @@ def eval_command(
         policy_obj = make_policy(s.policy, s)
         frames = frame_provider(policy_obj)
         try:
-            engine = build.make_engine(s, policy_obj)
+            engine = build.make_engine(s, policy_obj, body=body_obj, reliability=reliability_obj)
             engine.frames = frames
             engine.placement = RowPlacement.local(devices)
+            ran = build.stand_ins(
+                s, build.describe_policy(policy_obj), engine.body, engine.reliability
+            )
             resolved["reliability_model"] = engine.reliability.name
+            resolved["stand_ins"] = ran
             run_dir = RunDir(out, resolved, resume)
             run(
                 engine,
@@ -171,9 +193,9 @@ def eval_command(
                 if hasattr(closing, "close"):
                     closing.close()
     rows = table_one(run_dir.episode_table(), [c.name for c in chosen])
-    table = format_table(rows)
+    table = format_table(rows, ran)
     (out / "table1.md").write_text(table + "\n")
-    write_json(out / "summary.json", {"table1": rows})
+    write_json(out / "summary.json", summary(rows, ran))
     typer.echo(table)
     failures = run_dir.infrastructure_failures()
     if failures:

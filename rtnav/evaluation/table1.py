@@ -61,24 +61,137 @@ def table_one(episodes: dict[str, np.ndarray], order: list[str]) -> list[dict]:
     return rows
 
 
-def format_table(rows: list[dict]) -> str:
+FITTED_LABELS = {"outbound": "Outbound", "ar": "AR", "sr": "SR"}
+"""Table I's quantities, as the fitted column names them."""
+
+
+def fitted_cells(rows: list[dict], fitted: dict | None) -> dict[str, list[str]]:
+    """configuration -> its Table I quantities ("outbound", "ar", "sr") whose values were
+    fitted to the paper's figures rather than predicted, from `fitted` (what the policy's
+    parameters were fitted to: rtnav.policies.surrogate_params.SurrogateParams.fitted_to; None:
+    nothing). Outbound is fitted in every row (every row returns from the same Outbound, the
+    fitted policy's); AR and SR in the configuration the fit ran (its Return rate)."""
+    if not fitted:
+        return {}
+    targets = fitted.get("targets", {})
+    cells = {}
+    for r in rows:
+        name = r["configuration"]
+        marked = ["outbound"] if "outbound" in targets else []
+        if name == fitted.get("configuration") and "return_given_outbound" in targets:
+            marked += ["ar", "sr"]
+        if marked:
+            cells[name] = marked
+    return cells
+
+
+def _cell(text) -> str:
+    """Markdown table cell text: a `|` inside a cell is escaped."""
+    return str(text).replace("|", "\\|")
+
+
+def _pct(x) -> str:
+    return "-" if x is None or np.isnan(x) else f"{100 * x:.1f}"
+
+
+_TARGET_WORDS = {
+    "outbound": "Outbound success",
+    "return_given_outbound": "{configuration} Return given Outbound",
+    "one_way": "standalone one-way success",
+}
+
+
+def _target(value) -> str:
+    if isinstance(value, list | tuple):
+        return "-".join(f"{v:g}" for v in value)
+    return f"{value:g}"
+
+
+def fitted_note(fitted: dict | None, marked: str = 'the "fitted" column names') -> str:
+    """One sentence saying which values were fitted (`marked` names where they are marked) and
+    to what (`fitted`: SurrogateParams.fitted_to), or that nothing was."""
+    if not fitted:
+        return "Fitted values: none (no parameter of this policy was fitted to a paper figure)."
+    given = fitted["targets"]
+    order = [k for k in _TARGET_WORDS if k in given] + [k for k in given if k not in _TARGET_WORDS]
+    targets = ", ".join(
+        _TARGET_WORDS.get(k, k).format(configuration=fitted["configuration"])
+        + " "
+        + _target(given[k])
+        for k in order
+    )
+    where = " with the ".join(
+        [f"on {fitted['family']} scenes"] * bool(fitted.get("family"))
+        + [f"{fitted['body']} body"] * bool(fitted.get("body"))
+    )
+    return (
+        f"Fitted, not predicted: the values {marked}. The policy's parameters were fitted to "
+        f"the paper's figures ({targets}; fitted {where + ', ' if where else ''}"
+        f"{fitted['record']}); every other value is a prediction."
+    )
+
+
+def stand_in_lines(stand_ins: dict) -> list[str]:
+    """The Markdown bullet lines naming what ran (rtnav.build.stand_ins) and what was fitted."""
+    pol, body, rel = stand_ins["policy"], stand_ins["body"], stand_ins["reliability_model"]
+    controller = f"; controller: {body['controller']}" if body.get("controller") else ""
+    return [
+        f"- Policy: {pol['description']}.",
+        f"- Body: {body['description']}{controller}.",
+        f"- Reliability model (online rows): {rel['name']}, {rel['source']}.",
+        "- " + fitted_note(stand_ins.get("fitted")),
+    ]
+
+
+def format_table(rows: list[dict], stand_ins: dict | None = None) -> str:
     """Markdown table of table_one rows (with an infrastructure-failure column when any row
-    left some out)."""
+    left some out). With stand_ins (rtnav.build.stand_ins), a list naming the policy, body and
+    reliability model that ran comes first, and a "fitted" column names each row's fitted
+    values (`fitted_cells`) when the policy's parameters were fitted."""
     infra = any(r.get("infrastructure_failures", 0) for r in rows)
-    extra_head, extra_rule = (" infra. failures (left out) |", "---|") if infra else ("", "")
+    fitted = fitted_cells(rows, stand_ins.get("fitted")) if stand_ins else {}
+    show_fitted = bool(stand_ins and stand_ins.get("fitted"))
+    head = ["configuration", "Outbound", "AR_ret|out (%)", "SR_ret|out (%)", "p vs previous"]
+    if infra:
+        head.append("infra. failures (left out)")
+    if show_fitted:
+        head.append("fitted")
     lines = [
-        "| configuration | Outbound | AR_ret|out (%) | SR_ret|out (%) | p vs previous |"
-        + extra_head,
-        "|---|---|---|---|---|" + extra_rule,
+        "| " + " | ".join(_cell(h) for h in head) + " |",
+        "|" + "---|" * len(head),
     ]
     for r in rows:
         p = "-" if np.isnan(r["p_vs_previous"]) else f"{r['p_vs_previous']:.3g}"
-        extra = f" {r.get('infrastructure_failures', 0)} |" if infra else ""
-        lines.append(
-            f"| {r['configuration']} | {r['outbound']}/{r['episodes']} | {100 * r['ar']:.1f} | "
-            f"{100 * r['sr']:.1f} ({r['successes']}/{r['outbound']}) | {p} |" + extra
-        )
-    return "\n".join(lines)
+        cells = [
+            r["configuration"],
+            f"{r['outbound']}/{r['episodes']}",
+            _pct(r["ar"]),
+            f"{_pct(r['sr'])} ({r['successes']}/{r['outbound']})",
+            p,
+        ]
+        if infra:
+            cells.append(r.get("infrastructure_failures", 0))
+        if show_fitted:
+            marked = fitted.get(r["configuration"], [])
+            cells.append(", ".join(FITTED_LABELS[k] for k in marked) if marked else "-")
+        lines.append("| " + " | ".join(_cell(c) for c in cells) + " |")
+    table = "\n".join(lines)
+    if stand_ins:
+        return "\n".join(stand_in_lines(stand_ins)) + "\n\n" + table
+    return table
+
+
+def summary(rows: list[dict], stand_ins: dict) -> dict:
+    """summary.json of a run: what ran (`stand_ins`), the fitted values ("fitted": what the
+    policy was fitted to and, under "cells", each configuration's fitted quantities; None when
+    nothing was fitted) and the Table I rows, each with its own "fitted" list."""
+    cells = fitted_cells(rows, stand_ins.get("fitted"))
+    fitted = stand_ins.get("fitted")
+    return {
+        "stand_ins": {k: v for k, v in stand_ins.items() if k != "fitted"},
+        "fitted": None if not fitted else {**fitted, "cells": cells},
+        "table1": [{**r, "fitted": cells.get(r["configuration"], [])} for r in rows],
+    }
 
 
 def arbiter_table(steps: dict[str, np.ndarray], configs: list[str]) -> str:

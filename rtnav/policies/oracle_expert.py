@@ -55,6 +55,11 @@ class OracleExpert:
     """Privileged path follower (Policy protocol; jittable, no RGB)."""
 
     name = "oracle_expert"
+    description = (
+        "oracle expert (follows the reference path from the simulator's pose; a test policy, "
+        "not a VLA)"
+    )
+    fitted = None  # nothing fitted to the paper's figures
     jittable = True
     needs_rgb = False
 

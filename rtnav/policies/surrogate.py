@@ -151,8 +151,39 @@ def _rotate(v: jax.Array, angle: jax.Array) -> jax.Array:
     return jnp.stack([c * v[0] - s * v[1], s * v[0] + c * v[1]])
 
 
+_FITTED_PHRASES = {
+    "return_given_outbound": "{configuration} Return rate",
+    "one_way": "standalone one-way rate",
+    "outbound": "Outbound range",
+}
+
+
+def _fitted_description(fitted: dict | None) -> str:
+    if fitted is None:
+        return (
+            "behavioural surrogate with parameters given by the caller (rtnav.policies."
+            "surrogate; not a VLM)"
+        )
+    configuration = fitted["configuration"].replace("_", "-")
+    parts = [
+        _FITTED_PHRASES[k].format(configuration=configuration)
+        for k in _FITTED_PHRASES
+        if k in fitted["targets"]
+    ]
+    parts += [k for k in fitted["targets"] if k not in _FITTED_PHRASES]
+    listed = parts[0] if len(parts) == 1 else ", ".join(parts[:-1]) + " and " + parts[-1]
+    return (
+        f"behavioural surrogate, fitted to the paper's {listed} (rtnav.policies.surrogate; "
+        "not a VLM)"
+    )
+
+
 class SurrogatePolicy:
-    """Behavioural surrogate VLA (Policy protocol; jittable, no RGB). Not a VLM."""
+    """Behavioural surrogate VLA (Policy protocol; jittable, no RGB). Not a VLM.
+
+    fitted: what its parameters were fitted to (SurrogateParams.fitted_to of the shipped
+    record) when they are the shipped ones, None for parameters given by the caller;
+    description: one line naming it as the surrogate and what was fitted."""
 
     name = "surrogate"
     jittable = True
@@ -163,6 +194,8 @@ class SurrogatePolicy:
     ):
         self.params = params if params is not None else SurrogateParams.load()
         self.config = config or SurrogateConfig()
+        self.fitted = SurrogateParams.fitted_to() if params is None else None
+        self.description = _fitted_description(self.fitted)
 
     # ------------------------------------------------------------------ state
 

@@ -106,6 +106,30 @@ class SurrogateParams:
         return record
 
     @classmethod
+    def fitted_to(cls, path: str | Path | None = None) -> dict[str, Any] | None:
+        """What the parameters of a record were fitted to, or None for an uncalibrated one:
+        {"record": its file, "configuration": the configuration run while fitting,
+        "targets": {quantity: the paper's figure} (quantities "outbound": the Outbound success
+        band, "return_given_outbound": that configuration's Return given Outbound,
+        "one_way": the standalone one-way success), "family", "body": where it was fitted}."""
+        record = cls.load_record(path)
+        prov = record.get("provenance")
+        if not record["calibrated"] or not isinstance(prov, dict):
+            return None
+        targets = {k: v["target"] for k, v in prov.get("targets_vs_measured", {}).items()}
+        if not targets:
+            return None
+        here = Path(path) if path is not None else DEFAULT_PARAMS_PATH
+        shipped = here.resolve() == DEFAULT_PARAMS_PATH.resolve()
+        return {
+            "record": "rtnav/policies/surrogate_params.json" if shipped else str(here),
+            "configuration": prov.get("configuration", "language_only"),
+            "targets": targets,
+            "family": prov.get("family"),
+            "body": prov.get("body"),
+        }
+
+    @classmethod
     def load(cls, path: str | Path | None = None) -> SurrogateParams:
         """Parameters from a JSON record (default: the shipped surrogate_params.json)."""
         return cls.from_dict(cls.load_record(path)["params"])

@@ -14,8 +14,8 @@ BODIES: dict[str, tuple[str, str]] = {
     "kinematic": ("rtnav.envs.bodies.kinematic", "KinematicBody"),
     "go2": ("rtnav.envs.bodies.go2_body", "Go2Body"),
 }
-"""name -> (module, class). The kinematic body takes the settings' `kinematic` table; other
-bodies are built with their own defaults."""
+"""name -> (module, class). Each body takes its table of the settings (`kinematic`, `go2`): the
+Go2 walks under its trained policy unless the settings name the trot controller."""
 
 
 @dataclass(frozen=True)
@@ -38,7 +38,7 @@ def make_body(name: str, settings: Any) -> BodyChoice:
     except (ImportError, AttributeError) as err:
         return BodyChoice(name, None, f"{module_name}.{attr}: {err}")
     try:
-        body = cls(settings.kinematic) if name == "kinematic" else cls()
+        body = cls(getattr(settings, name))
     except FileNotFoundError as err:  # e.g. the Go2 body without its trained locomotion policy
         return BodyChoice(name, None, str(err))
     return BodyChoice(name, body)

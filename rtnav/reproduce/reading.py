@@ -4,9 +4,11 @@ text in rtnav.reproduce.report, not here."""
 
 from __future__ import annotations
 
+from rtnav.evaluation.table1 import fitted_cells
 from rtnav.reproduce import paper_figures as paper
 
 SIGNIFICANCE = 0.05
+FITTED = " [fitted, not a prediction: the policy's parameters were fitted to the paper's figures]"
 
 
 def _pts(ours: float, theirs: float) -> str:
@@ -24,9 +26,11 @@ def _inside(ci, value_pct: float) -> str:
     return "inside" if inside else "outside"
 
 
-def table_one_facts(rows: list[dict]) -> list[str]:
+def table_one_facts(rows: list[dict], fitted: dict | None = None) -> list[str]:
     """Per Table I row with a paper row: SR against the paper's and whether the paper's value
-    lies inside our 95% CI; significance agreement of the paired test."""
+    lies inside our 95% CI; significance agreement of the paired test. A row whose SR was
+    fitted (`fitted`: what the policy was fitted to) says so."""
+    cells = fitted_cells(rows, fitted)
     facts = []
     for r in rows:
         ref = paper.table_one_row(r["configuration"])
@@ -47,6 +51,9 @@ def table_one_facts(rows: list[dict]) -> list[str]:
                 f"; against {r['compared_with']} p = {r['p']:.3g} (paper {ref.p:.3g}; "
                 f"significant at 0.05 {where[(ours, theirs)]})"
             )
+        fitted_here = [k.upper() for k in ("sr", "ar") if k in cells.get(r["configuration"], [])]
+        if fitted_here:
+            s += FITTED.replace("[fitted,", f"[{' and '.join(fitted_here)} fitted,")
         facts.append(s + ".")
     return facts
 
@@ -81,16 +88,19 @@ def ladder_facts(rows: list[dict]) -> list[str]:
     return facts
 
 
-def oneway_facts(oneway: dict) -> list[str]:
-    """The continuous-Return deficit and the pilot pool against the paper's."""
+def oneway_facts(oneway: dict, fitted: dict | None = None, rows: list[dict] = ()) -> list[str]:
+    """The continuous-Return deficit and the pilot pool against the paper's; fitted values
+    (the standalone rate, a fitted configuration's Return rate; `rows`: Table I) say so."""
     facts = []
+    one_way = bool(fitted) and "one_way" in fitted.get("targets", {})
+    returns = {n for n, c in fitted_cells(list(rows), fitted).items() if "sr" in c}
     sr = oneway["standalone_sr"]
     if sr is not None:
         facts.append(
             f"Standalone one-way runs of the cohort's reverse routes succeed in "
             f"{100 * sr:.1f}% ({oneway['standalone_successes']}/"
             f"{oneway['standalone_episodes']}), {_pts(sr, paper.STANDALONE_SR)}"
-            f" {paper.STANDALONE_SR:.1f}%."
+            f" {paper.STANDALONE_SR:.1f}%{FITTED if one_way else ''}."
         )
     lang = next((p for p in oneway["pairs"] if p["configuration"] == oneway["configuration"]), None)
     if lang and lang["pairs"]:
@@ -99,7 +109,9 @@ def oneway_facts(oneway: dict) -> list[str]:
             f"On the {lang['pairs']} routes whose Outbound succeeded, standalone SR exceeds the "
             f"{lang['configuration']} Return's by {100 * lang['deficit']:.1f} points (p = "
             f"{lang['p']:.3g}); the paper's matched pairs show {theirs:.1f} points "
-            f"(p = {paper.MATCHED_P})."
+            f"(p = {paper.MATCHED_P})"
+            + (FITTED if one_way and lang["configuration"] in returns else "")
+            + "."
         )
     pilot = oneway.get("pilot")
     if pilot and pilot["outbound_sr"] is not None:
@@ -133,11 +145,12 @@ def online_facts(tables: dict, online: str) -> list[str]:
     return facts
 
 
-def reading(tables: dict, online: str) -> list[str]:
-    """Every generated sentence of one body's reading."""
+def reading(tables: dict, online: str, fitted: dict | None = None) -> list[str]:
+    """Every generated sentence of one body's reading (`fitted`: what the policy's parameters
+    were fitted to, rtnav.build.stand_ins; its values are marked as fitted)."""
     return (
-        table_one_facts(tables["table_one"])
+        table_one_facts(tables["table_one"], fitted)
         + ladder_facts(tables["table_one"])
-        + oneway_facts(tables["oneway"])
+        + oneway_facts(tables["oneway"], fitted, tables["table_one"])
         + online_facts(tables, online)
     )

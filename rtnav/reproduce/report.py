@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from rtnav.evaluation.table1 import FITTED_LABELS, fitted_cells, fitted_note
 from rtnav.reproduce import figures
 from rtnav.reproduce import paper_figures as paper
 from rtnav.reproduce.analysis import analyse, jsonable
@@ -26,7 +27,8 @@ SETUP_TEXT = {
         "Policy: rtnav's behavioural surrogate (rtnav/policies/surrogate.py), not a VLM. It "
         "follows a drifting belief of the instruction's route with error processes modelled on "
         "NaVILA's documented closed-loop failures; its numbers are predictions of the method's "
-        "behaviour under that model, not NaVILA's."
+        "behaviour under that model, not NaVILA's. Its parameters were fitted to some of the "
+        "paper's figures: those values are fitted, not predicted, and the tables mark them."
     ),
     "oracle_expert": (
         "Policy: the oracle expert, which follows the reference path; a test policy, not a VLA."
@@ -36,11 +38,16 @@ SETUP_TEXT = {
         "instructions are generated from the reference paths, not written by people."
     ),
     "kinematic": (
-        "Body: the kinematic base (a planar base with velocity servos and per-chunk command "
-        "noise in MuJoCo MJX), where the paper ran a simulated Unitree Go2 with a locomotion "
-        "policy; legged contact, slip and gait effects are absent from these rows."
+        "Body: the kinematic stand-in (a planar base with velocity servos and per-chunk command "
+        "noise in MuJoCo MJX, its lag and noise not fitted to a trained Go2), where the paper "
+        "ran a simulated Unitree Go2 with a locomotion policy; legged contact, slip and gait "
+        "effects are absent from these rows."
     ),
     "go2": "Body: the simulated Go2 of rtnav.envs.bodies.go2_body.",
+    "ran": (
+        "What ran ({body} body): policy: {policy}; body: {body_description}{controller}; "
+        "reliability model of the online rows: {reliability}, {source}."
+    ),
     "fork": (
         "Outbound fork: every configuration's Return starts from the identical Outbound end "
         "state, so the Outbound column is the same for every row and paired tests use every "
@@ -80,6 +87,26 @@ def _paper(x, fmt: str = "{:.1f}") -> str:
     return "-" if x is None else fmt.format(x)
 
 
+def stand_ins(study: dict, body: str) -> dict:
+    """What ran for a body of the study (rtnav.build.stand_ins, recorded in study.json); for a
+    study recorded before that, rebuilt from its policy name and reliability model name."""
+    run = study["runs"][body]
+    if "stand_ins" in run:
+        return run["stand_ins"]
+    policy = study["plan"]["settings"]["policy"]
+    fitted = None
+    if policy == "surrogate":
+        from rtnav.policies.surrogate_params import SurrogateParams
+
+        fitted = SurrogateParams.fitted_to()
+    return {
+        "policy": {"name": policy, "description": policy},
+        "body": {"name": body, "controller": None, "description": body},
+        "reliability_model": {"name": run.get("reliability_model"), "source": "not recorded"},
+        "fitted": fitted,
+    }
+
+
 def _setup(doc: Document, study: dict, cohorts: dict) -> None:
     plan, cfg = study["plan"], study["plan"]["study"]
     doc.h("Setup")
@@ -88,6 +115,17 @@ def _setup(doc: Document, study: dict, cohorts: dict) -> None:
     for body in plan["bodies"]:
         if body in study["runs"]:
             doc.p(SETUP_TEXT.get(body, f"Body: {body}."))
+            ran = stand_ins(study, body)
+            b, r = ran["body"], ran["reliability_model"]
+            doc.p(
+                SETUP_TEXT["ran"].format(
+                    body=body, policy=ran["policy"]["description"],
+                    body_description=b["description"],
+                    controller=f" (controller: {b['controller']})" if b.get("controller") else "",
+                    reliability=r["name"], source=r["source"],
+                )
+            )  # fmt: skip
+            doc.p(fitted_note(ran.get("fitted"), 'marked "fitted" in the tables below'))
     doc.p(SETUP_TEXT["fork"])
     doc.p(SETUP_TEXT["cohort"].format(ratio=cfg["candidate_ratio"]))
     doc.p(SETUP_TEXT["statistics"].format(resamples=cfg["bootstrap"]))
@@ -118,8 +156,15 @@ def _setup(doc: Document, study: dict, cohorts: dict) -> None:
     )
 
 
-def _table_one(doc: Document, t: dict, plan: dict, body: str) -> None:
+def _fitted_labels(cells: dict[str, list[str]], name: str) -> str:
+    marked = cells.get(name, [])
+    return ", ".join(FITTED_LABELS[k] for k in marked) if marked else "-"
+
+
+def _table_one(doc: Document, t: dict, plan: dict, body: str, fitted: dict | None) -> None:
     rows_by = {r["configuration"]: r for r in t["table_one"]}
+    cells = fitted_cells(t["table_one"], fitted)
+    extra = ["fitted"] if fitted else []
     n_common = next(iter(rows_by.values()))["n_common"] if rows_by else 0
     ours, side = [], []
     for name in plan["study"]["configurations"]:
@@ -127,9 +172,10 @@ def _table_one(doc: Document, t: dict, plan: dict, body: str) -> None:
         ref = paper.table_one_row(name)
         if r is None:
             why = NOT_AVAILABLE if name in plan["unavailable"] else "no rows"
-            ours.append([name, why, "", "", "", "", ""])
-            side.append([name, why, "", "", "", "", "", ""])
+            ours.append([name, why, "", "", "", "", ""] + [""] * len(extra))
+            side.append([name, why, "", "", "", "", "", ""] + [""] * len(extra))
             continue
+        mark = [_fitted_labels(cells, name)] if fitted else []
         vs = r["compared_with"] or "-"
         ours.append([
             name, f"{r['outbound']}/{r['episodes']}", _pct(r["ar"]) + _ci(r["ar_ci"]),
@@ -138,7 +184,7 @@ def _table_one(doc: Document, t: dict, plan: dict, body: str) -> None:
             + _ci(r["sr_common_ci"]),
             f"{_p(r['p'])} (vs {vs}; {r['only_partner']}/{r['only_this']})",
             _pct(r["sr_delta"]) + _ci(r["sr_delta_ci"]),
-        ])  # fmt: skip
+        ] + mark)  # fmt: skip
         delta = "-" if ref is None or r["sr"] is None else f"{100 * r['sr'] - ref.sr:+.1f}"
         side.append([
             name, f"{r['outbound']} / {ref.outbound if ref else '-'}",
@@ -147,12 +193,12 @@ def _table_one(doc: Document, t: dict, plan: dict, body: str) -> None:
             f"{_pct(r['sr_common'])} / {_paper(ref.sr_common if ref else None)}",
             f"{_p(r['p'])} / {_paper(ref.p if ref else None, '{:.3g}')}",
             f"{vs} / {ref.compared_with if ref and ref.compared_with else '-'}",
-        ])  # fmt: skip
+        ] + mark)  # fmt: skip
     doc.h(f"Table I ({body} body)", 3)
     doc.table(
         ["configuration", "Outbound", "AR_ret|out % [95% CI]", "SR_ret|out % [95% CI]",
          f"SR on the common subset (n={n_common}) %", "paired p (partner; discordant "
-         "partner-only/this-only)", "SR - partner, points [95% CI]"],
+         "partner-only/this-only)", "SR - partner, points [95% CI]", *extra],
         ours,
     )  # fmt: skip
     doc.h(f"Side by side with the paper ({paper.TABLE_ONE_SOURCE})", 3)
@@ -160,7 +206,7 @@ def _table_one(doc: Document, t: dict, plan: dict, body: str) -> None:
         ["configuration", "Outbound (ours / paper)", "AR % (ours / paper)",
          "SR % (ours / paper)", "SR - paper (points)",
          f"SR common % (ours / paper, n={paper.COMMON_SUBSET_N})", "p (ours / paper)",
-         "tested against (ours / paper)"],
+         "tested against (ours / paper)", *extra],
         side,
     )  # fmt: skip
     rows = []
@@ -178,24 +224,30 @@ def _table_one(doc: Document, t: dict, plan: dict, body: str) -> None:
                "SR b % (ours / paper)", "p (ours / paper)"], rows)  # fmt: skip
 
 
-def _oneway(doc: Document, t: dict, body: str) -> None:
+def _oneway(doc: Document, t: dict, body: str, fitted: dict | None) -> None:
     o = t["oneway"]
+    # The standalone one-way rate of the cohort's reverse routes is a fit target.
+    fit = " (fitted)" if fitted and "one_way" in fitted.get("targets", {}) else ""
     doc.h(f"Continuous-Return deficit ({body} body; paper: {paper.ONE_WAY_SOURCE})", 3)
     doc.p(
         f"Standalone one-way runs ({o['configuration']}) of the {o['routes']} reverse routes: "
-        f"SR {_pct(o['standalone_sr'])}% ({o['standalone_successes']}/"
+        f"SR {_pct(o['standalone_sr'])}%{fit} ({o['standalone_successes']}/"
         f"{o['standalone_episodes']}){_ci(o['standalone_sr_ci'])}; the paper "
         f"{paper.STANDALONE_SR:.1f}% ({paper.STANDALONE_SUCCESSES}/{paper.COHORT_EPISODES}), "
         f"with {paper.RETURN_LANGUAGE_ONLY_SR:.1f}% as the Return leg; on its "
         f"{paper.MATCHED_PAIRS} matched pairs {paper.MATCHED_STANDALONE_SR}% vs "
         f"{paper.MATCHED_RETURN_SR}% (p = {paper.MATCHED_P})."
     )
+    returns_fitted = {n for n, c in fitted_cells(t["table_one"], fitted).items() if "sr" in c}
     doc.table(
         ["Return configuration", "pairs", "standalone SR %", "Return SR %",
          "standalone - Return, points [95% CI]", "standalone only", "Return only", "p"],
         [
-            [p["configuration"], p["pairs"], _pct(p["standalone_sr"]), _pct(p["return_sr"]),
-             _pct(p["deficit"]) + _ci(p["deficit_ci"]), p["standalone_only"], p["return_only"],
+            [p["configuration"], p["pairs"], _pct(p["standalone_sr"]) + fit,
+             _pct(p["return_sr"]) + (" (fitted)" if p["configuration"] in returns_fitted else ""),
+             _pct(p["deficit"]) + _ci(p["deficit_ci"])
+             + (" (fitted)" if fit and p["configuration"] in returns_fitted else ""),
+             p["standalone_only"], p["return_only"],
              _p(p["p"])]
             for p in o["pairs"]
         ],
@@ -398,10 +450,11 @@ def build_report(out: Path) -> dict[str, Path]:
         written.update({f"{body}_{k}": v for k, v in drawn.items()})
         doc.h(f"Results: {body} body")
         doc.p("Reading (generated from the numbers below):")
-        for fact in reading(t, plan["study"]["arbiter_online"]):
+        fitted = stand_ins(study, body).get("fitted")
+        for fact in reading(t, plan["study"]["arbiter_online"], fitted):
             doc.p("- " + fact)
-        _table_one(doc, t, plan, body)
-        _oneway(doc, t, body)
+        _table_one(doc, t, plan, body, fitted)
+        _oneway(doc, t, body, fitted)
         _failures(doc, t, body)
         _arbiter(doc, t, body)
         _reasons(doc, t, body)

@@ -159,11 +159,14 @@ def _run_body(config, resolved, s, name, body, cohorts: StudyCohorts, out, resum
     oneway_eps = cohorts.reverse + cohorts.pilot
     base = {"body": name, "settings": settings_record(s), "policy": s.policy}
     base["reliability_model"] = engine.reliability.name
+    ran = build.stand_ins(s, build.describe_policy(engine.policy), engine.body, engine.reliability)
+    base["stand_ins"] = ran
     runs = (
         ("main", main_dir, cohorts.cohort, resolved.run),
         ("oneway", oneway_dir, oneway_eps, [oneway_cfg]),
     )
-    timings, info = {}, {"reliability_model": engine.reliability.name, "dirs": {}}
+    timings = {}
+    info = {"reliability_model": engine.reliability.name, "stand_ins": ran, "dirs": {}}
     for label, folder, episodes, configs in runs:
         resolved_run = {
             **base,

@@ -170,14 +170,25 @@ def _transport(config: RemoteConfig):
     return VlaEvalTransport(config.max_message_bytes)
 
 
+def describe(config: RemoteConfig) -> str:
+    """One line naming the external policy of a config (without connecting)."""
+    n = len(config.servers)
+    return (
+        f"external VLA policy behind {n} server{'s' if n != 1 else ''} ({config.protocol} "
+        f"protocol: {', '.join(config.servers)})"
+    )
+
+
 class RemotePolicy:
     """Host policy served by external VLA servers (see the module docstring)."""
 
     jittable = False
+    fitted = None  # rtnav fits nothing of an external policy
 
     def __init__(self, config: RemoteConfig):
         self.config = config
         self.name = f"remote-{config.protocol}"
+        self.description = describe(config)
         self.needs_rgb = config.needs_rgb
         self.pool = ServerPool(config.servers, _transport(config), config.pool)
         self._legs: dict[int, int] = {}

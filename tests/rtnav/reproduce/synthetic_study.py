@@ -8,10 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
+from rtnav import build
+from rtnav.envs.bodies.kinematic import KinematicBody
 from rtnav.evaluation.results import RunDir, write_json
 from rtnav.reason_codes import Reason as R
 from rtnav.reproduce.environment import environment
-from rtnav.reproduce.study import COHORTS, STUDY, plan_record, study_settings
+from rtnav.reproduce.study import COHORTS, STUDY, make_policy, plan_record, study_settings
 from rtnav.reproduce.study_plan import StudyConfig, resolve_plan
 
 CONFIGS = (
@@ -22,10 +24,10 @@ SCENE_SEED = 0  # an office scene; the trajectory panels draw it
 DECISIONS = 12  # Return decisions per episode and configuration
 
 
-def config(episodes: int = 12) -> StudyConfig:
+def config(episodes: int = 12, policy: str = "oracle_expert") -> StudyConfig:
     return StudyConfig(
         configurations=CONFIGS, families=("office",), episodes=episodes, batch_episodes=episodes,
-        sweep_offsets=(-0.3, 0.2), bootstrap=300, policy="oracle_expert",
+        sweep_offsets=(-0.3, 0.2), bootstrap=300, policy=policy,
     )  # fmt: skip
 
 
@@ -113,16 +115,27 @@ def _episodes(rng, names: list[str], ids: np.ndarray) -> dict:
     return {k: np.concatenate(v) for k, v in cols.items()}
 
 
-def write_study(out: Path, seed: int = 0) -> dict:
-    """Write the synthetic study to `out`; returns its plan (study.json's "plan")."""
+class _SyntheticReliability:
+    name = "synthetic"
+
+
+def write_study(out: Path, seed: int = 0, policy: str = "oracle_expert") -> dict:
+    """Write the synthetic study to `out`; returns its plan (study.json's "plan"). The run
+    records the stand-ins of `policy` (built as a study builds it), the kinematic body and a
+    reliability model called "synthetic", as a real study records them."""
     rng = np.random.default_rng(seed)
-    c = config()
+    c = config(policy=policy)
     resolved = resolve_plan(c)
     bodies = {"kinematic": {"unavailable": None}, "go2": {"unavailable": "no trained policy"}}
-    plan = plan_record(c, resolved, study_settings(c), bodies)
+    s = study_settings(c)
+    plan = plan_record(c, resolved, s, bodies)
     dirs = {"main": "kinematic/main", "oneway": "kinematic/oneway"}
+    ran = build.stand_ins(
+        s, build.describe_policy(make_policy(policy)), KinematicBody(), _SyntheticReliability()
+    )
     study = {"plan": plan, "environment": environment(), "timings": {"cohorts_s": 0.1},
-             "runs": {"kinematic": {"dirs": dirs, "reliability_model": "synthetic"}}}  # fmt: skip
+             "runs": {"kinematic": {"dirs": dirs, "reliability_model": "synthetic",
+                                    "stand_ins": ran}}}  # fmt: skip
     n, n_pilot = c.cohort_size, 4
     ids = 2 * np.arange(n)
     pilot_ids = 2 * np.arange(n, n + n_pilot)

@@ -100,3 +100,13 @@ def test_decision_tables_match_the_step_file(report):
     assert 0 < rel["n"] <= sel.sum() and sum(b["count"] for b in rel["diagram"]) == rel["n"]
     picks = t["trajectories"]
     assert len(picks) == 4 and any(p["episode_id"] is not None for p in picks)
+
+
+def test_report_names_what_ran_and_that_nothing_was_fitted(report):
+    """The oracle expert's study: its stand-ins are named and no value is marked fitted."""
+    out = report[0]
+    md = (out / "REPORT.md").read_text()
+    assert "What ran (kinematic body): policy: oracle expert" in md
+    assert "body: kinematic stand-in" in md and "online rows: synthetic" in md
+    assert "Fitted values: none" in md and "(fitted)" not in md
+    assert not any(line.rstrip().endswith("| fitted |") for line in md.splitlines())
