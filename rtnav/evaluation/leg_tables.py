@@ -16,6 +16,24 @@ from rtnav.evaluation.configurations import Configuration
 from rtnav.protocol import END_INFRASTRUCTURE, END_NOT_STARTED, ProtocolConfig
 from rtnav.tracking.belief_config import BELIEF_COLUMNS
 
+SHARED_OUTBOUND = "shared_outbound"
+"""The configuration column of Outbound decisions: every configuration shares that leg."""
+
+UNITS = {
+    "t": "chunk (0.5 s) since the leg's start",
+    "x": "m, world", "y": "m, world", "yaw": "rad, world, wrapped to (-pi, pi]",
+    "goal_distance": "m", "bearing": "rad, body frame, + left", "distance": "m",
+    "home_distance": "m", "true_bearing": "rad, body frame, + left", "true_distance": "m",
+    "true_target_bearing": "rad, body frame, + left", "proposed_chunks": "chunk (0.5 s)",
+    "chunks": "chunk (0.5 s)",
+    "outbound_geodesic": "m", "return_geodesic": "m",
+    "outbound_distance": "m", "return_distance": "m",
+    "outbound_min_distance": "m", "return_min_distance": "m",
+    "outbound_path_length": "m", "return_path_length": "m",
+    "outbound_chunks": "chunk (0.5 s)", "return_chunks": "chunk (0.5 s)",
+}  # fmt: skip
+"""Units of the table columns (stored as Parquet field metadata)."""
+
 
 def _trace(logs: dict, row: int) -> np.ndarray:
     """[T, 2] positions of one row while it was acting (pose before each active chunk)."""
@@ -110,7 +128,9 @@ def step_columns(
     ret,
     batch: int,
 ) -> dict[str, np.ndarray]:
-    """Decision rows of both legs. The Outbound leg is shared: its rows carry configuration ""."""
+    """Decision rows of both legs. The Outbound leg is shared: its rows carry the configuration
+    SHARED_OUTBOUND. follower_reason is filled only on rows whose configuration follows
+    (Reason.NONE elsewhere); yaw is wrapped to (-pi, pi]."""
     parts = []
     for leg, result, eps, names in (
         ("outbound", outbound, np.arange(len(episodes)), None),
@@ -123,10 +143,19 @@ def step_columns(
         part["leg"] = np.full(len(t_idx), leg)
         part["episode_id"] = np.array([episodes[eps[r]].episode_id for r in r_idx], np.int64)
         part["configuration"] = (
-            np.full(len(t_idx), "")
+            np.full(len(t_idx), SHARED_OUTBOUND)
             if names is None
             else np.array([configs[names[r]].name for r in r_idx])
         )
+        follows = (
+            np.zeros(len(t_idx), bool)
+            if names is None
+            else np.array([configs[names[r]].follower for r in r_idx], bool)
+        )
+        part["follower_reason"] = np.where(follows, part["follower_reason"], 0).astype(
+            part["follower_reason"].dtype
+        )
+        part["yaw"] = (np.pi - np.mod(np.pi - part["yaw"], 2 * np.pi)).astype(part["yaw"].dtype)
         parts.append(part)
     cols = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     cols["batch"] = np.full(len(cols["t"]), batch, np.int32)

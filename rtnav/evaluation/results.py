@@ -2,10 +2,13 @@
 
 Layout of `out/`:
     config.json              the run's full resolved configuration
+    codes.json               the names of the integer codes the tables store (reason codes,
+                             end reasons), so the tables decode without rtnav
     manifest.json            config hash and the finished batches
     episodes/batch-NNNNN.parquet   one row per (episode, configuration)
     steps/batch-NNNNN.parquet      one row per decision (the per-step decision log)
-Every file is written under a temporary name and renamed, and a batch enters the manifest
+Columns with a unit carry it as Parquet field metadata (`unit`). Every file is written under a
+temporary name and renamed, and a batch enters the manifest
 only after both of its tables are on disk, so a killed run loses at most its current batch.
 
 Infrastructure failures (rows that ended with protocol.END_INFRASTRUCTURE: no policy server
@@ -30,6 +33,25 @@ import pyarrow.parquet as pq
 
 MANIFEST = "manifest.json"
 CONFIG = "config.json"
+CODES = "codes.json"
+
+
+def code_names() -> dict:
+    """codes.json: {"reason": {code: name}, "end_reason": {code: name}}; the step table's
+    *_reason and track_outcome columns hold reason codes, the episode table's *_end_reason
+    columns end reasons."""
+    from rtnav.protocol import END_NAMES
+    from rtnav.reason_codes import names_table
+
+    return {
+        "reason": {str(k): v for k, v in sorted(names_table().items())},
+        "end_reason": {str(i): name for i, name in enumerate(END_NAMES)},
+        "reason_columns": [
+            "policy_reason", "hint_reason", "arbiter_reason", "stuck_reason",
+            "verifier_reason", "follower_reason", "track_outcome",
+        ],
+        "end_reason_columns": ["outbound_end_reason", "return_end_reason"],
+    }  # fmt: skip
 
 
 def _atomic_bytes(path: Path, data: bytes) -> None:
@@ -60,9 +82,20 @@ def write_json(path: Path, obj) -> None:
     _atomic_bytes(Path(path), text.encode())
 
 
-def write_parquet(path: Path, columns: dict[str, np.ndarray]) -> None:
-    """columns: name -> 1-D array (all the same length); written atomically."""
-    table = pa.table({k: pa.array(np.asarray(v)) for k, v in columns.items()})
+def write_parquet(
+    path: Path, columns: dict[str, np.ndarray], units: dict[str, str] | None = None
+) -> None:
+    """columns: name -> 1-D array (all the same length); written atomically. units: column ->
+    unit, stored as the field's metadata (`unit`), so a reader sees it without rtnav."""
+    units = units or {}
+    arrays = {k: pa.array(np.asarray(v)) for k, v in columns.items()}
+    schema = pa.schema(
+        [
+            pa.field(k, a.type, metadata={"unit": units[k]} if k in units else None)
+            for k, a in arrays.items()
+        ]
+    )
+    table = pa.table(arrays, schema=schema)
     tmp = Path(path).with_name(Path(path).name + ".tmp")
     pq.write_table(table, tmp)
     os.replace(tmp, path)
@@ -101,6 +134,7 @@ class RunDir:
         (self.root / "episodes").mkdir(parents=True, exist_ok=True)
         (self.root / "steps").mkdir(parents=True, exist_ok=True)
         write_json(self.root / CONFIG, config)
+        write_json(self.root / CODES, code_names())
         write_json(manifest_path, self.manifest)
 
     def finished(self) -> set[int]:
@@ -137,8 +171,10 @@ class RunDir:
             else f"batch-{index:05d}-r{attempt}.parquet"
         )
         failures = int(np.count_nonzero(episodes.get("infrastructure_failure", ())))
-        write_parquet(self.root / "episodes" / name, episodes)
-        write_parquet(self.root / "steps" / name, steps)
+        from rtnav.evaluation.leg_tables import UNITS
+
+        write_parquet(self.root / "episodes" / name, episodes, UNITS)
+        write_parquet(self.root / "steps" / name, steps, UNITS)
         self.manifest["batches"][str(index)] = {
             "file": name,
             **info,

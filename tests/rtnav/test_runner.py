@@ -61,6 +61,24 @@ def test_seeded_run_is_pinned(full_run):
     check_pin("runner_office_seed3", {"episodes": eps, "steps": steps})
 
 
+def test_tables_decode_without_rtnav(full_run):
+    import json
+
+    import pyarrow.parquet as pq
+
+    codes = json.loads((full_run / "codes.json").read_text())
+    _, steps = _tables(full_run)
+    for col in codes["reason_columns"]:
+        assert {str(int(c)) for c in steps[col]} <= set(codes["reason"]), col
+    assert codes["end_reason"]["1"] == "stop"
+    schema = pq.read_schema(next((full_run / "steps").glob("*.parquet")))
+    assert schema.field("t").metadata[b"unit"].startswith(b"chunk")
+    assert schema.field("x").metadata[b"unit"].startswith(b"m")
+    assert np.all(np.abs(steps["yaw"]) <= np.pi + 1e-6)
+    # No configuration of this run follows the route: the follower column stays empty.
+    assert np.all(steps["follower_reason"] == 0)
+
+
 def test_outbound_is_shared_by_every_configuration(full_run):
     eps, steps = _tables(full_run)
     out_cols = [c for c in eps if c.startswith("outbound_")]
@@ -77,7 +95,7 @@ def test_outbound_is_shared_by_every_configuration(full_run):
             assert np.all(starts == starts[0])
     # The decision log holds the Outbound leg once, not once per configuration.
     out_steps = steps["leg"] == "outbound"
-    assert set(steps["configuration"][out_steps]) == {""}
+    assert set(steps["configuration"][out_steps]) == {"shared_outbound"}
 
 
 def test_same_seeds_give_identical_logs(engine, pool, full_run):

@@ -157,13 +157,16 @@ def mjx_body():
     return body, world, jax.jit(body.init), jax.jit(body.step)
 
 
-def test_body_auto_without_a_policy_uses_the_gait():
+def test_the_trot_controller_runs_only_when_named():
     from rtnav.envs.go2 import policy_io
 
-    body = Go2Body()
-    want = "policy" if policy_io.has_bundled_policy() else "gait"
-    assert body.controller == want
-    assert ("learned" if want == "policy" else "trot controller") in body.description
+    if policy_io.has_bundled_policy():
+        assert Go2Body().controller == "policy"
+    else:
+        with pytest.raises(FileNotFoundError):
+            Go2Body()
+    body = Go2Body(Go2Config(controller="gait"))
+    assert body.controller == "gait" and "trot controller" in body.description
     with pytest.raises(ValueError, match="controller"):
         Go2Body(Go2Config(controller="walk"))
 
