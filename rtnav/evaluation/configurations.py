@@ -50,9 +50,12 @@ class Configuration:
     # Ours (paper: 0): the arbiter's dead band inside the forward class for turn proposals
     # (action_arbiter.ArbiterConfig.turn_margin_deg), degrees.
     turn_margin_deg: float = 0.0
-    # Ours (paper: off): the verifier's anchor-close streak reads the estimated home distance
-    # instead of the distance to the target anchor (docs/method.md, "Interfaces").
-    streak_home: bool = False
+    # Ablation (our reading of the paper: off): the verifier's anchor-close streak reads the
+    # distance to the target anchor instead of the estimated home distance. The paper's
+    # "distance" admits both; the home reading reproduces its full-Oracle row, the anchor
+    # reading forces STOPs up to twice the radius from s0 (docs/method.md, "Interfaces";
+    # benchmarks/results/paper_rules_ab_cpu.json).
+    streak_anchor: bool = False
     # Ablation (paper's text: off): the stuck detector measures motion by commanded dead
     # reckoning, so a robot pushing into a wall "moves"; off: the body's measured motion.
     stuck_commanded: bool = False
@@ -113,7 +116,6 @@ BUILTIN: dict[str, Configuration] = {
             verifier=True,
             belief=True,
             turn_margin_deg=2.0,
-            streak_home=True,
         ),
         Configuration(
             "no_gate",
@@ -231,7 +233,7 @@ def row_arrays(configs: list[Configuration], index: np.ndarray) -> dict[str, np.
     """Per-row flag and threshold arrays for rows whose configuration is configs[index[i]]."""
     fields = (
         "estimate", "hint", "arbiter", "verifier", "stuck_recovery", "follower", "gate", "belief",
-        "streak_home", "stuck_commanded", "defer_accepts",
+        "streak_anchor", "stuck_commanded", "defer_accepts",
     )  # fmt: skip
     out = {f: np.array([getattr(configs[i], f) for i in index]) for f in fields}
     out["reloc_confidence"] = np.array([configs[i].reloc_confidence for i in index], np.float32)

@@ -61,7 +61,7 @@ class RowConfig:
     thresholds: jnp.ndarray
     belief: jnp.ndarray  # bool: an online row's estimate comes from the route belief
     turn_margin_deg: jnp.ndarray  # float: the arbiter's turn dead band (ArbiterConfig)
-    streak_home: jnp.ndarray  # bool: the verifier's anchor streak reads the home distance
+    streak_anchor: jnp.ndarray  # bool: the verifier's anchor streak reads the anchor distance
     stuck_commanded: jnp.ndarray  # bool: stuck detection on commanded, not measured, motion
     defer_accepts: jnp.ndarray  # bool: the defect's ablation (verifier, exhausted_accepts)
 
@@ -84,7 +84,7 @@ class RowConfig:
             thresholds=jnp.asarray(arrays["thresholds"], jnp.float32),
             belief=jnp.asarray(belief, bool),
             turn_margin_deg=jnp.asarray(margin, jnp.float32),
-            streak_home=jnp.asarray(arrays.get("streak_home", off), bool),
+            streak_anchor=jnp.asarray(arrays.get("streak_anchor", off), bool),
             stuck_commanded=jnp.asarray(arrays.get("stuck_commanded", off), bool),
             defer_accepts=jnp.asarray(arrays.get("defer_accepts", off), bool),
         )
@@ -204,10 +204,10 @@ def after_policy(
         est.confidence,
         est.home_distance,
         est.home_bearing,
-        # The paper's anchor-close streak reads the distance to the target anchor; streak_home
-        # rows (ours) read the home distance, so an anchor near home is not enough (the
-        # paper's rule forces STOPs up to twice the radius from s0).
-        jnp.where(rc.streak_home, est.home_distance, est.distance),
+        # The anchor-close streak reads the robot's distance to home (our reading of the
+        # paper's "distance", which reproduces its full-Oracle row); streak_anchor rows read
+        # the distance to the target anchor, which forces STOPs up to twice the radius from s0.
+        jnp.where(rc.streak_anchor, est.distance, est.home_distance),
         est.anchor_from_start,
         guard_ok=est.guard.force_stop & est.guard.stop_veto,
         enabled=rc.verifier & in_return,

@@ -1,7 +1,7 @@
 """The decision step's wiring of the interfaces against hand-built cases: stuck recovery reads
 the body's measured motion (a robot pushing into a wall while commanding forward is stuck),
 the commanded-motion ablation does not see it; the verifier's anchor-close streak reads the
-distance to the target anchor (the paper's rule), `streak_home` rows the home distance."""
+home distance (our reading of the paper), `streak_anchor` rows the distance to the anchor."""
 
 from __future__ import annotations
 
@@ -62,8 +62,8 @@ def test_stuck_recovery_sees_a_robot_pinned_against_a_wall():
     assert triggered.tolist() == [True, False]
 
 
-def test_anchor_streak_reads_the_anchor_distance_unless_streak_home():
-    rc = _rows("online,online_belief")
+def test_anchor_streak_reads_the_home_distance_unless_streak_anchor():
+    rc = _rows("online:streak_anchor=on,online")
     # Near an anchor that lies near the start, home itself 5 m away, weak confidence.
     est = _est(distance=1.0, home_distance=5.0, anchor_from_start=2.0)
     states = init_interfaces(B)
