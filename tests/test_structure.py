@@ -121,12 +121,14 @@ def test_nothing_cites_a_file_outside_the_repository():
     ).stdout.split()
     if not tracked:
         pytest.skip("not a git checkout")
-    banned = ("PAPER.md", "DESIGN.md", "../shared", "shared/seed", "shared/data")
+    # Built from parts so that this file does not itself name what it looks for.
+    outside = "shared"
+    banned = (
+        "PAPER" + ".md", "DESIGN" + ".md", "../" + outside, outside + "/seed", outside + "/data",
+    )  # fmt: skip
     hits = []
     for rel in tracked:
         if not rel.endswith((".py", ".md", ".toml")) or rel.startswith("benchmarks/results"):
-            continue
-        if rel == "tests/test_structure.py":  # the list above
             continue
         text = (ROOT / rel).read_text(errors="replace")
         hits += [f"{rel}: {b}" for b in banned if b in text]
