@@ -97,9 +97,30 @@ def mujoco_c_rate(mj_model: mujoco.MjModel, batch: int, steps: int) -> dict:
     return {"batch": batch, "threads": nthread, "physics_steps_per_s": batch * steps / elapsed}
 
 
+def switch_schedule(batch: int, chunks: int, seed: int) -> np.ndarray:
+    """[chunks, B, 3] NaVILA commands, one per 0.5 s chunk: every row cycles turn (random
+    side) -> stop -> forward -> a random command, each row starting at its own phase, so every
+    row makes the turn -> stop -> forward switches and every other transition occurs too."""
+    rng = np.random.default_rng(seed)
+    turn = np.where(rng.random((chunks, batch)) < 0.5, 1, 2)  # COMMANDS rows 1/2: left/right
+    anything = rng.integers(0, 4, (chunks, batch))
+    phase = (np.arange(chunks)[:, None] + np.arange(batch)[None, :]) % 4
+    index = np.choose(phase, [turn, np.full_like(turn, 3), np.zeros_like(turn), anything])
+    return COMMANDS[index]
+
+
+def schedule_counts(schedule: np.ndarray) -> dict:
+    """Command switches in a [T, B, 3] schedule: changes between chunks, and turn -> stop ->
+    forward triples."""
+    kind = np.where(schedule[..., 0] > 0, 0, np.where(schedule[..., 2] != 0, 1, 2))  # fwd/turn/stop
+    changed = np.any(schedule[1:] != schedule[:-1], axis=-1)
+    triple = (kind[:-2] == 1) & (kind[1:-1] == 2) & (kind[2:] == 0)
+    return {"command_switches": int(changed.sum()), "turn_stop_forward": int(triple.sum())}
+
+
 def office_falls(policy, batch: int, chunks: int, seed: int, family: str) -> dict:
-    """Falls of the Go2 body under random NaVILA commands, one per 0.5 s chunk (policy: a
-    Go2Policy, or a GaitConfig for the trot controller)."""
+    """Falls of the Go2 body in `family` scenes under switch_schedule's NaVILA commands, one
+    per 0.5 s chunk (policy: a Go2Policy, or a GaitConfig for the trot controller)."""
     from benchmarks.bench_world import batch_inputs
     from rtnav.envs.bodies.go2_body import Go2Body, Go2Config
     from rtnav.envs.world import build_world
@@ -112,26 +133,25 @@ def office_falls(policy, batch: int, chunks: int, seed: int, family: str) -> dic
     world, _ = build_world(scenes, body)
     init, step = jax.jit(body.init), jax.jit(body.step)
     state = init(world, jnp.asarray(starts), jax.random.PRNGKey(seed))
-    rng = np.random.default_rng(seed)
+    schedule = switch_schedule(batch, chunks, seed)
     t0 = time.perf_counter()
-    state = step(
-        world, state, jnp.asarray(COMMANDS[rng.integers(0, 4, batch)]), jax.random.PRNGKey(0)
-    )
+    state = step(world, state, jnp.asarray(schedule[0]), jax.random.PRNGKey(0))
     jax.block_until_ready(state.data.qpos)
     compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     for t in range(1, chunks):
-        cmd = jnp.asarray(COMMANDS[rng.integers(0, 4, batch)])
-        state = step(world, state, cmd, jax.random.PRNGKey(t))
+        state = step(world, state, jnp.asarray(schedule[t]), jax.random.PRNGKey(t))
     jax.block_until_ready(state.data.qpos)
     elapsed = time.perf_counter() - t0
     reasons = np.asarray(state.fall_reason)
     physics = body.n_ctrl * body.n_sub
     return {
+        "physics": "mjx",
         "family": family,
         "batch": batch,
         "chunks_per_row": chunks,
         "chunks_total": batch * chunks,
+        **schedule_counts(schedule),
         "rows_fallen": int(np.asarray(state.fallen).sum()),
         "fall_reasons": {str(k): int((reasons == k).sum()) for k in np.unique(reasons)},
         "rows_with_wall_contact": int((np.asarray(state.contacts) > 0).sum()),
