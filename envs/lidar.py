@@ -21,6 +21,7 @@ import jax.numpy as jnp
 from flax import struct
 from mujoco import mjx
 
+from rtnav.envs import row_keys
 from rtnav.envs.bodies.body import Body, BodyState
 from rtnav.envs.world import World, default_row_batch, map_rows, row_model
 
@@ -127,12 +128,13 @@ def true_ranges(world: World, body: Body, state: BodyState, cfg: LidarConfig) ->
 def scan(
     world: World, body: Body, state: BodyState, key: jax.Array, cfg: LidarConfig = LidarConfig()
 ) -> Scan:
-    """Cast every beam of every row; noise and dropout drawn from key."""
+    """Cast every beam of every row; noise and dropout drawn from key (one per row, or a
+    single key split per row: envs.row_keys)."""
     raw = true_ranges(world, body, state, cfg)
-    k_noise, k_drop = jax.random.split(key)
+    k_noise, k_drop = row_keys.split_rows(row_keys.per_row(key, raw.shape[0]), 2)
     hit = (raw >= cfg.min_range) & (raw <= cfg.max_range)
-    noisy = raw + cfg.range_noise * jax.random.normal(k_noise, raw.shape)
-    kept = jax.random.uniform(k_drop, raw.shape) >= cfg.dropout
+    noisy = raw + cfg.range_noise * row_keys.normal(k_noise, raw.shape[1:])
+    kept = row_keys.uniform(k_drop, raw.shape[1:]) >= cfg.dropout
     dirs = beam_directions(cfg)
     mount = jnp.asarray(cfg.mount, jnp.float32)
     rng = jnp.where(hit, noisy, cfg.max_range)

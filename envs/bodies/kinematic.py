@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 from mujoco import mjx
 
+from rtnav.envs import row_keys
 from rtnav.envs.bodies.body import BodyState
 from rtnav.envs.scenes.scene_mjcf import SCENE_CONAFFINITY
 from rtnav.envs.world import World, default_row_batch, map_rows, row_model
@@ -110,15 +111,16 @@ class KinematicBody:
         )
 
     def step(self, world: World, state: BodyState, cmd: jax.Array, key: jax.Array) -> BodyState:
-        """cmd: [B, 3] body-frame (vx m/s, vy m/s, wz rad/s), held for one chunk."""
+        """cmd: [B, 3] body-frame (vx m/s, vy m/s, wz rad/s), held for one chunk; key: one per
+        row ([B] keys) or a single key (split per row, envs.row_keys)."""
         c = self.config
         b = cmd.shape[0]
-        k_gain, k_lin, k_yaw = jax.random.split(key, 3)
-        gain = 1.0 + c.gain_noise * jax.random.normal(k_gain, (b, 3))
+        k_gain, k_lin, k_yaw = row_keys.split_rows(row_keys.per_row(key, b), 3)
+        gain = 1.0 + c.gain_noise * row_keys.normal(k_gain, (3,))
         offset = jnp.concatenate(
             [
-                c.lin_noise * jax.random.normal(k_lin, (b, 2)),
-                c.yaw_noise * jax.random.normal(k_yaw, (b, 1)),
+                c.lin_noise * row_keys.normal(k_lin, (2,)),
+                c.yaw_noise * row_keys.normal(k_yaw, (1,)),
             ],
             axis=1,
         )

@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from rtnav.envs import row_keys
 from rtnav.kernels import pose2d
 
 COMMANDED = "commanded"
@@ -82,15 +83,16 @@ class Odometry:
 def init_odometry(
     batch: int, key: jax.Array | None = None, config: OdometryConfig = DEFAULT_ODOMETRY
 ) -> Odometry:
-    """Odometry at the episode start for `batch` rows; key draws the measured-source biases."""
+    """Odometry at the episode start for `batch` rows; key (one per row, or one split per row)
+    draws the measured-source biases."""
     if batch < 1:
         raise ValueError(f"batch must be >= 1, got {batch}")
     scale = jnp.ones((batch,), jnp.float32)
     bias = jnp.zeros((batch,), jnp.float32)
     if key is not None and config.source == MEASURED:
-        k_s, k_b = jax.random.split(key)
-        scale = scale + config.lin_scale_std * jax.random.normal(k_s, (batch,))
-        bias = config.yaw_bias_std * jax.random.normal(k_b, (batch,))
+        k_s, k_b = row_keys.split_rows(row_keys.per_row(key, batch), 2)
+        scale = scale + config.lin_scale_std * row_keys.normal(k_s)
+        bias = config.yaw_bias_std * row_keys.normal(k_b)
     return Odometry(
         pose=jnp.zeros((batch, 3), jnp.float32),
         distance=jnp.zeros((batch,), jnp.float32),
@@ -175,7 +177,7 @@ def integrate_measured(
     velocity = _check(odom, velocity, "velocity")
     n = _steps(seconds, config.dt)
     b = velocity.shape[0]
-    noise = jax.random.normal(key, (n, b, 3)) * jnp.asarray(
+    noise = jnp.swapaxes(row_keys.normal(row_keys.per_row(key, b), (n, 3)), 0, 1) * jnp.asarray(
         [config.lin_noise, config.lin_noise, config.yaw_noise], jnp.float32
     )
     biased = velocity * jnp.stack([odom.scale, odom.scale, jnp.ones_like(odom.scale)], -1)
