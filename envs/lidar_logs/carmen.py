@@ -11,6 +11,10 @@ first beam -fov/2) give -90 + i deg for n = 180, the convention of the public co
 NEFF, SYNC, RLASER, TRUEPOS, ...) are skipped and counted; a FLASER or ODOM record with the wrong
 number of fields, a non-numeric or non-finite value, or a beam count unlike the file's first
 scan, and a line that is no record at all, raise `CarmenFormatError` naming the file and line.
+A log cut mid-write is still read: when its last line has no line end and does not parse, that
+line is dropped with a `CarmenPartialLineWarning` (a malformed line anywhere else is refused).
+A truncated or corrupt gzip stream, or a file that cannot be read, raises `CarmenFormatError`
+naming the file and what is wrong.
 
 No return: a reading at or above the no-return threshold, or at or below `min_range`, is not a
 return. `no_return="auto"` takes the file's largest reading as the marker when it occurs at
@@ -25,6 +29,8 @@ from __future__ import annotations
 import gzip
 import math
 import re
+import warnings
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -33,10 +39,16 @@ import numpy as np
 FLASER_EXTRA = 9  # x y theta odom_x odom_y odom_theta ipc_timestamp hostname logger_timestamp
 ODOM_FIELDS = 10  # ODOM x y theta tv rv accel ipc_timestamp hostname logger_timestamp
 _RECORD = re.compile(r"[A-Z][A-Z0-9_]*\Z")
+_PARSED = ("FLASER", "ODOM")  # record types read; a cut last line may end inside their name
 
 
 class CarmenFormatError(ValueError):
-    """A malformed line; the message starts with 'file:line:'."""
+    """A malformed line (the message starts with 'file:line:'), or an unreadable, truncated or
+    corrupt file (the message starts with 'file:')."""
+
+
+class CarmenPartialLineWarning(UserWarning):
+    """The log's last line was cut mid-write (no line end, does not parse) and was dropped."""
 
 
 @dataclass(frozen=True)
@@ -98,7 +110,8 @@ class CarmenLog:
     angles: [n] radians, laser frame, CCW; pose: [N, 3] laser pose (corrected pose in the
     corrected logs); odometry: [N, 3] the record's odometry pose; timestamp /
     logger_timestamp: [N] seconds; line: [N] 1-based line numbers; no_return: the threshold
-    used (None: none); skipped: record type -> lines skipped.
+    used (None: none); skipped: record type -> lines skipped; partial_line: see the module
+    docstring.
     """
 
     path: str
@@ -114,6 +127,8 @@ class CarmenLog:
     no_return: float | None
     config: ReaderConfig
     skipped: dict[str, int] = field(default_factory=dict)
+    partial_line: int | None = None
+    """1-based number of a last line dropped as cut mid-write, or None."""
 
     @property
     def num_scans(self) -> int:
@@ -204,6 +219,23 @@ def detect_no_return(
     return top if count >= min_count and count / ranges.size >= min_fraction else None
 
 
+def _read_lines(path: Path):
+    """(line number, text) of every line; CarmenFormatError for a file that cannot be read
+    to its end (truncated or corrupt gzip, I/O error)."""
+    try:
+        with _open_text(path) as f:
+            yield from enumerate(f, start=1)
+    except EOFError:
+        raise CarmenFormatError(
+            f"{path}: truncated gzip file (the compressed stream ends before its end marker; "
+            "the file is incomplete)"
+        ) from None
+    except (gzip.BadGzipFile, zlib.error) as err:
+        raise CarmenFormatError(f"{path}: corrupt gzip data ({err})") from None
+    except OSError as err:
+        raise CarmenFormatError(f"{path}: cannot read: {err.strerror or err}") from None
+
+
 def read_carmen(path: str | Path, config: ReaderConfig = ReaderConfig()) -> CarmenLog:
     """Reads the FLASER and ODOM records of a CARMEN log (.log or .log.gz)."""
     path = Path(path)
@@ -212,24 +244,43 @@ def read_carmen(path: str | Path, config: ReaderConfig = ReaderConfig()) -> Carm
     ranges, rest, lines, odom = [], [], [], []
     skipped: dict[str, int] = {}
     beams: int | None = None
-    with _open_text(path) as f:
-        for lineno, text in enumerate(f, start=1):
-            tok = text.split()
-            if not tok or tok[0].startswith("#"):
-                continue
-            where = f"{path}:{lineno}"
-            kind = tok[0]
+    partial: int | None = None
+    for lineno, text in _read_lines(path):
+        tok = text.split()
+        if not tok or tok[0].startswith("#"):
+            continue
+        where = f"{path}:{lineno}"
+        kind = tok[0]
+        try:
             if kind == "FLASER":
-                beams, r, x = _parse_flaser(tok, where, beams)
-                ranges.append(r)
-                rest.append(x)
-                lines.append(lineno)
+                n, r, x = _parse_flaser(tok, where, beams)
             elif kind == "ODOM":
-                odom.append(_parse_odom(tok, where))
-            elif _RECORD.match(kind):
-                skipped[kind] = skipped.get(kind, 0) + 1
-            else:
+                o = _parse_odom(tok, where)
+            elif not _RECORD.match(kind):
                 raise CarmenFormatError(f"{where}: not a CARMEN record: {text.strip()[:40]!r}")
+            elif not text.endswith("\n") and any(k.startswith(kind) for k in _PARSED):
+                raise CarmenFormatError(f"{where}: {kind!r} is a cut record type")
+        except CarmenFormatError as err:
+            if text.endswith("\n"):
+                raise
+            # Only the last line can lack its line end: a log cut mid-write. Drop the line.
+            partial = lineno
+            warnings.warn(
+                f"{where}: last line is incomplete (the log was cut mid-write), dropped: "
+                f"{str(err).removeprefix(where + ': ')}",
+                CarmenPartialLineWarning,
+                stacklevel=2,
+            )
+            continue
+        if kind == "FLASER":
+            beams = n
+            ranges.append(r)
+            rest.append(x)
+            lines.append(lineno)
+        elif kind == "ODOM":
+            odom.append(o)
+        else:
+            skipped[kind] = skipped.get(kind, 0) + 1
     if not ranges:
         raise CarmenFormatError(f"{path}: no FLASER records")
     r = np.asarray(ranges, np.float64)
@@ -248,5 +299,5 @@ def read_carmen(path: str | Path, config: ReaderConfig = ReaderConfig()) -> Carm
         line=np.asarray(lines, np.int64),
         odom=OdomRecords(pose=o[:, 0:3], tv=o[:, 3], rv=o[:, 4], accel=o[:, 5],
                          timestamp=o[:, 6], logger_timestamp=o[:, 7]),
-        no_return=marker, config=config, skipped=skipped,
+        no_return=marker, config=config, skipped=skipped, partial_line=partial,
     )  # fmt: skip

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+import warnings
+from collections.abc import Iterator
 from pathlib import Path
 
 import typer
@@ -30,6 +33,25 @@ def _reader(fov: float, no_return: str):
     return ReaderConfig(fov_deg=fov, no_return=value)
 
 
+@contextlib.contextmanager
+def _reader_warnings() -> Iterator[None]:
+    """Print the reader's warnings (a dropped partial last line) as one stderr line each."""
+    from rtnav.envs.lidar_logs.carmen import CarmenPartialLineWarning
+
+    with warnings.catch_warnings():
+        shown = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            if issubclass(category, CarmenPartialLineWarning):
+                typer.echo(f"rtnav: warning: {message}", err=True)
+            else:
+                shown(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = show
+        warnings.simplefilter("always", CarmenPartialLineWarning)
+        yield
+
+
 def _num(x: float | None) -> str:
     return "n/a" if x is None else f"{x:.3f}"  # None: undefined (e.g. AUROC of one class)
 
@@ -46,7 +68,9 @@ def info(
     from rtnav.envs.lidar_logs.drift import odometry_is_truth
     from rtnav.envs.lidar_logs.revisits import path_length, timestamps_usable
 
-    g = read_carmen(log, _reader(fov, no_return))
+    config = _reader(fov, no_return)
+    with _reader_warnings():
+        g = read_carmen(log, config)
     skipped = ", ".join(f"{k} {v}" for k, v in sorted(g.skipped.items())) or "none"
     typer.echo(
         f"{g.name}: {g.num_scans} scans x {g.num_beams} readings, {g.odom.pose.shape[0]} ODOM "
@@ -110,7 +134,8 @@ def replay(
         models[LOG_MODEL] = load_model(LOG_MODEL)
     for spec in model or []:
         models[spec] = load_model(spec)
-    summary, _ = replay_to_dir(log, out, cfg, models, progress=progress)
+    with _reader_warnings():
+        summary, _ = replay_to_dir(log, out, cfg, models, progress=progress)
     typer.echo(
         f"{summary['log']}: {summary['anchors']} anchors, clock {summary['clock']}, odometry "
         f"{summary['odometry']}; {summary['seconds']['total']:.1f} s"

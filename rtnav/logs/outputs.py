@@ -64,9 +64,11 @@ def replay_to_dir(
 ) -> tuple[dict, ReplayResult]:
     """Replays the log, writes the files of the module docstring; returns (summary, result)."""
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    log = read_carmen(log_path, config.reader)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"output directory {out} exists and is not a directory")
+    log = read_carmen(log_path, config.reader)  # a bad log fails before anything is made
     result = replay_log(log, config, progress=progress)
+    out.mkdir(parents=True, exist_ok=True)
     summary = summarise(result, models)
     _write_json(out / f"{log.name}_summary.json", summary)
     _write_json(out / f"{log.name}_config.json", config_dict(config))

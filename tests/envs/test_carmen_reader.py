@@ -4,12 +4,18 @@ malformed lines named by file and line."""
 from __future__ import annotations
 
 import gzip
+import warnings
 
 import numpy as np
 import pytest
 
 from rtnav.envs.lidar import LidarConfig
-from rtnav.envs.lidar_logs.carmen import CarmenFormatError, ReaderConfig, read_carmen
+from rtnav.envs.lidar_logs.carmen import (
+    CarmenFormatError,
+    CarmenPartialLineWarning,
+    ReaderConfig,
+    read_carmen,
+)
 from rtnav.envs.lidar_logs.carmen_write import write_carmen
 from rtnav.envs.lidar_logs.sensor import scan_points
 
@@ -171,3 +177,77 @@ def test_empty_and_missing_logs(tmp_path):
         read_carmen(tmp_path / "absent.log")
     with pytest.raises(ValueError, match="no_return"):
         ReaderConfig(no_return="sometimes")
+
+
+def _two_scan_text() -> str:
+    return f"# header\n{GOOD}\nODOM 1 2 0.5 0.1 0.2 0 6.0 host 6.0\n{GOOD}\n"
+
+
+@pytest.mark.parametrize("cut", [2, 5, 9, len(GOOD) - 3])
+def test_partial_last_line_is_dropped_with_a_warning(tmp_path, cut):
+    """A log cut mid-write (last line without its line end, not parseable) reads as the
+    log without that line; the warning names the file and line."""
+    whole = tmp_path / "whole.log"
+    whole.write_text(_two_scan_text())
+    cut_log = tmp_path / "cut.log"
+    cut_log.write_text(_two_scan_text() + GOOD[:cut])
+    with pytest.warns(CarmenPartialLineWarning, match=f"^{cut_log}:5: last line is incomplete"):
+        log = read_carmen(cut_log)
+    ref = read_carmen(whole)
+    assert log.partial_line == 5 and ref.partial_line is None
+    np.testing.assert_array_equal(log.ranges, ref.ranges)
+    np.testing.assert_array_equal(log.line, ref.line)
+    np.testing.assert_array_equal(log.odom.pose, ref.odom.pose)
+
+
+def test_complete_last_line_without_line_end_is_kept(tmp_path):
+    path = tmp_path / "noeol.log"
+    path.write_text(_two_scan_text() + GOOD)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        log = read_carmen(path)
+    assert log.num_scans == 3 and log.partial_line is None
+
+
+def test_malformed_last_line_with_its_line_end_is_refused(tmp_path):
+    """A line end means the line was written whole: a bad one is a format error."""
+    path = tmp_path / "bad_last.log"
+    path.write_text(_two_scan_text() + GOOD[:9] + "\n")
+    with pytest.raises(CarmenFormatError, match=f"^{path}:5: FLASER"):
+        read_carmen(path)
+
+
+def test_partial_line_before_the_end_is_refused(tmp_path):
+    """Cut lines in the middle of a log (a bad concatenation) are malformed lines."""
+    path = tmp_path / "mid.log"
+    path.write_text(f"{GOOD}\n{GOOD[:9]}\n{GOOD}\n")
+    with pytest.raises(CarmenFormatError, match=f"^{path}:2:"):
+        read_carmen(path)
+
+
+@pytest.mark.parametrize("keep", [0.3, 0.6, 0.95])
+def test_truncated_gzip_names_the_file(tmp_path, keep):
+    rng = np.random.default_rng(2)
+    ranges, pose, _, _ = _random_log(rng, n_scans=40, beams=60)
+    whole = write_carmen(tmp_path / "c.log.gz", ranges, pose)
+    data = whole.read_bytes()
+    cut = tmp_path / "cut.log.gz"
+    cut.write_bytes(data[: max(int(keep * len(data)), 11)])
+    with pytest.raises(CarmenFormatError, match=f"^{cut}: truncated gzip file"):
+        read_carmen(cut)
+
+
+def test_corrupt_gzip_names_the_file(tmp_path):
+    rng = np.random.default_rng(3)
+    ranges, pose, _, _ = _random_log(rng, n_scans=40, beams=60)
+    data = bytearray(write_carmen(tmp_path / "d.log.gz", ranges, pose).read_bytes())
+    data[-6] ^= 0xFF  # a byte of the CRC / length trailer
+    bad = tmp_path / "crc.log.gz"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(CarmenFormatError, match=f"^{bad}: corrupt gzip data"):
+        read_carmen(bad)
+    data = bytearray(write_carmen(tmp_path / "e.log.gz", ranges, pose).read_bytes())
+    data[20:40] = b"\xff" * 20  # inside the deflate stream
+    bad.write_bytes(bytes(data))
+    with pytest.raises(CarmenFormatError, match=f"^{bad}: "):
+        read_carmen(bad)
