@@ -8,12 +8,26 @@ for a decision (FrameHistory.stack). The OpenGL backend follows MUJOCO_GL (egl w
 the JSON records which implementation drew (on a CPU host: Mesa's llvmpipe).
 
     python -m benchmarks.bench_render --sizes 512,224 --batches 1,16,64
+
+`--scene-show N` instead times N cold runs of `rtnav scene show` (one top-down picture, a
+fresh process each: imports included) and, with `--scene-show-reference`, one run of the
+former picture path, which cast the start scan with MJX (KinematicBody.init + lidar.scan,
+executed op by op as the command did):
+
+    python -m benchmarks.bench_render --scene-show 5 --scene-show-reference \
+        --out benchmarks/results/scene_show_cpu.json
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import resource
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 from scipy import ndimage
@@ -101,6 +115,62 @@ def history_stack_ms(b: int, frames: np.ndarray, reps: int) -> float:
     return float(1e3 * np.median(times) / b)
 
 
+MJX_SCAN_PATH = """
+import jax, jax.numpy as jnp, numpy as np
+from rtnav.envs.bodies.kinematic import KinematicBody
+from rtnav.envs.episodes import scene_episodes
+from rtnav.envs.lidar import LidarConfig, scan
+from rtnav.envs.scenes import make_scene
+from rtnav.envs.world import build_world
+from rtnav.viz.scene_view import draw_scene
+scene = make_scene("office", 0)
+episode = scene_episodes(scene, 1, 0)[0]
+body = KinematicBody()
+world, _ = build_world([scene], body)
+key = jax.random.PRNGKey(0)
+state = body.init(world, jnp.asarray(episode.start[None]), key)
+s = scan(world, body, state, key, LidarConfig())
+pts = np.asarray(s.points[0])[np.asarray(s.mask[0])]
+x, y, yaw = (float(v) for v in episode.start)
+c, sn = np.cos(yaw), np.sin(yaw)
+world_pts = pts @ np.array([[c, sn], [-sn, c]]) + np.array([x, y])
+draw_scene(scene, OUT, path=episode.path, instruction=episode.instruction,
+           scan_points=world_pts, pose=episode.start)
+"""
+"""The picture path `rtnav scene show` had before it cast the scan in NumPy (OUT: the PNG)."""
+
+
+def _timed(cmd: list[str]) -> dict:
+    """Wall and CPU seconds (user + system, the child's) of one command."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True)
+    wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return {"wall_s": wall, "cpu_s": cpu}
+
+
+def scene_show(reps: int, reference: bool) -> dict:
+    """Cold-process timings of `rtnav scene show` (and of the former MJX picture path)."""
+    rtnav = str(Path(sys.executable).with_name("rtnav"))
+    with tempfile.TemporaryDirectory() as tmp:
+        png = os.path.join(tmp, "scene.png")
+        runs = [_timed([rtnav, "scene", "show", "--out", png]) for _ in range(reps)]
+        result = {
+            "command": "rtnav scene show --out scene.png (office scene 0, episode seed 0)",
+            "runs": runs,
+            "wall_s_median": float(np.median([r["wall_s"] for r in runs])),
+            "cpu_s_median": float(np.median([r["cpu_s"] for r in runs])),
+        }
+        if reference:
+            code = f"OUT = {png!r}\n" + MJX_SCAN_PATH
+            result["former_mjx_path"] = _timed([sys.executable, "-c", code])
+    load = os.getloadavg()[0]
+    result["load_average_1min"] = load  # other processes on a shared host slow the wall time
+    return result
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="512,224", help="square image sizes, pixels")
@@ -116,7 +186,21 @@ def main(argv=None) -> None:
     ap.add_argument("--history-reps", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="benchmarks/results/render_cpu.json")
+    ap.add_argument("--scene-show", type=int, default=0, help="time N runs of rtnav scene show")
+    ap.add_argument(
+        "--scene-show-reference", action="store_true", help="also time the former MJX path"
+    )
     args = ap.parse_args(argv)
+    if args.scene_show:
+        result = {
+            "benchmark": "scene_show",
+            "what": "seconds of one `rtnav scene show` picture in a fresh process (imports "
+            "included); former_mjx_path: the picture with the start scan cast by MJX",
+            "environment": environment(),
+            **scene_show(args.scene_show, args.scene_show_reference),
+        }
+        print(f"wrote {write_result(args.out, result)}")
+        return
     if args.scenes < 1 or args.reps < 1:
         raise SystemExit("--scenes and --reps must be >= 1")
     scenes = {

@@ -22,29 +22,34 @@ def show(
     out: Path = typer.Option(Path("scene.png"), help="PNG to write"),
 ) -> None:
     """Draw a scene's plan, one episode's reference path and instruction, and a LiDAR scan
-    from the episode's start."""
-    import jax
-    import jax.numpy as jnp
-    import numpy as np
-
-    from rtnav.envs.bodies.kinematic import KinematicBody
+    from the episode's start (the default sensor on the kinematic body, cast on the floor plan
+    in NumPy: the simulator's geometry, no compilation)."""
+    from rtnav.envs.bodies.kinematic import KinematicConfig
     from rtnav.envs.episodes import scene_episodes
-    from rtnav.envs.lidar import LidarConfig, scan
+    from rtnav.envs.lidar import LidarConfig
     from rtnav.envs.scenes import make_scene
-    from rtnav.envs.world import build_world
+    from rtnav.viz.plan_scan import plan_scan
     from rtnav.viz.scene_view import draw_scene
 
     scene = make_scene(family, seed)
     episode = scene_episodes(scene, 1, episode_seed)[0]
-    body = KinematicBody()
-    world, _ = build_world([scene], body)
-    key = jax.random.PRNGKey(episode_seed)
-    state = body.init(world, jnp.asarray(episode.start[None]), key)
-    s = scan(world, body, state, key, LidarConfig())
-    pts = np.asarray(s.points[0])[np.asarray(s.mask[0])]
-    x, y, yaw = (float(v) for v in episode.start)
-    c, sn = np.cos(yaw), np.sin(yaw)
-    world_pts = pts @ np.array([[c, sn], [-sn, c]]) + np.array([x, y])
+    lidar = LidarConfig()
+    if lidar.channels != 1:
+        raise ValueError("scene show draws a single-ring LiDAR only")
+    world_pts = plan_scan(
+        scene,
+        episode.start,
+        num_beams=lidar.num_beams,
+        fov_deg=lidar.fov_deg,
+        min_range=lidar.min_range,
+        max_range=lidar.max_range,
+        mount=lidar.mount,
+        base_height=KinematicConfig().base_height,
+        range_noise=lidar.range_noise,
+        dropout=lidar.dropout,
+        beam_endpoint=lidar.beam_endpoint,
+        seed=episode_seed,
+    )
     path = draw_scene(
         scene,
         out,
