@@ -31,6 +31,7 @@ LAYERS = [
     ("rtnav.logs", "rtnav.reproduce", "rtnav.distributed"),
     ("train_reliability",),
     ("rtnav.cli",),
+    ("rtnav.__main__",),  # `python -m rtnav`: the command line
 ]
 LAYER = {unit: i for i, units in enumerate(LAYERS) for unit in units}
 SOURCE_ROOTS = ("rtnav", "kernels", "envs", "train_reliability")

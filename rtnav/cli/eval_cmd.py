@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import inspect
+import math
 from pathlib import Path
 
 import typer
 
-from rtnav.cli.errors import user_errors
+from rtnav.cli.errors import EXIT_INCOMPLETE, exit_codes_help, fail, user_errors
 
 
 @user_errors
@@ -68,8 +70,15 @@ def eval_command(
     out: Path = typer.Option(Path("runs/eval"), help="run directory"),
     resume: bool = typer.Option(
         False,
-        help="continue the run in --out: keep the saved clean batches, rerun the rest (batches "
-        "with infrastructure failures included)",
+        help="continue the run in --out (the same settings, else an error naming each one that "
+        "differs): keep the saved batches whose files match their checksums, rerun the rest "
+        "(missing or damaged files, infrastructure failures), saying which and why",
+    ),
+    overwrite: bool = typer.Option(
+        False,
+        "--overwrite",
+        help="replace the run in --out (removed once the new settings validate; a folder "
+        "holding anything but a run is refused)",
     ),
     devices: int = typer.Option(
         None,
@@ -95,7 +104,9 @@ def eval_command(
     """Run Outbound once per episode, then every configuration's Return from the same
     Outbound end state; print the paper's Table I and write episode and decision tables.
     config.json, summary.json and Table I name the policy, body (and its controller) and
-    reliability model that ran, and mark the values that were fitted, not predicted."""
+    reliability model that ran, and mark the values that were fitted, not predicted. An
+    existing --out needs --resume (continue it) or --overwrite (replace it); `rtnav report`
+    re-renders a run's tables and figures."""
 
     from tqdm import tqdm
 
@@ -105,9 +116,7 @@ def eval_command(
     from rtnav.evaluation.cohort import selected_pool
     from rtnav.evaluation.configurations import resolve
     from rtnav.evaluation.episode_pool import episode_pool, episodes_from_file
-    from rtnav.evaluation.results import RunDir, write_json
     from rtnav.evaluation.runner import run
-    from rtnav.evaluation.table1 import arbiter_table, format_table, summary, table_one
 
     overrides = {
         "family": family, "episodes": episodes, "seed": seed, "policy": policy, "cohort": cohort,
@@ -127,6 +136,7 @@ def eval_command(
 
         s = replace(s, runner=replace(s.runner, batch_episodes=batch_episodes))
     chosen = resolve(list(s.configurations))
+    check_out(out, resume, overwrite)  # before anything is built: a wrong --out fails at once
     if s.policy == "remote":
         remote_config(s)  # bad endpoints fail here, before the episode pool is built
     # The body and the reliability model are built before the pool, so a missing Go2 policy or
@@ -142,6 +152,7 @@ def eval_command(
     resolved = s.to_dict()
     if episodes_file is not None:
         resolved["episodes_file"] = {"path": str(episodes_file), "convention": convention}
+    n_batches = math.ceil(len(pool) / s.runner.batch_episodes)
     typer.echo(
         f"{len(pool)} episodes x {len(chosen)} configurations, policy {s.policy}"
         f"{' (behavioural surrogate, not a VLM)' if s.policy == 'surrogate' else ''}, "
@@ -161,8 +172,10 @@ def eval_command(
         ran = build.stand_ins(s, described, body_obj, reliability_obj)
         resolved["reliability_model"] = reliability_obj.name
         resolved["stand_ins"] = ran
+        # Opened here for the settings check and the resume report; the driver reopens it.
+        open_run(out, resolved, resume, overwrite, n_batches)
         run_dir = eval_on_ray(
-            s, resolved, pool, scenes, out, resume, address=ray_address, devices=devices,
+            s, resolved, pool, scenes, out, True, address=ray_address, devices=devices,
             batches_per_shard=shard_batches, node_servers=node_servers,
         )  # fmt: skip
     else:
@@ -179,7 +192,7 @@ def eval_command(
             )
             resolved["reliability_model"] = engine.reliability.name
             resolved["stand_ins"] = ran
-            run_dir = RunDir(out, resolved, resume)
+            run_dir = open_run(out, resolved, resume, overwrite, n_batches)
             run(
                 engine,
                 pool,
@@ -192,21 +205,74 @@ def eval_command(
             for closing in (policy_obj, frames):
                 if hasattr(closing, "close"):
                     closing.close()
-    rows = table_one(run_dir.episode_table(), [c.name for c in chosen])
-    table = format_table(rows, ran)
-    (out / "table1.md").write_text(table + "\n")
-    write_json(out / "summary.json", summary(rows, ran))
+    from rtnav.cli.report_cmd import incomplete_note, write_tables
+
+    table, table2 = write_tables(run_dir, [c.to_dict() for c in chosen], ran)
     typer.echo(table)
-    failures = run_dir.infrastructure_failures()
-    if failures:
-        typer.echo(
-            f"{failures} episode x configuration rows ended as infrastructure failures (no "
-            "policy server answered); they are left out above. Rerun with --resume.",
-            err=True,
-        )
-    arbitrating = [c.name for c in chosen if c.arbiter]
-    if arbitrating:
-        steps = run_dir.step_table()
-        table2 = arbiter_table(steps, arbitrating)
-        (out / "table2.txt").write_text(table2 + "\n")
+    if table2 is not None:
         typer.echo("\nArbiter outcomes over Return decisions (Table II):\n" + table2)
+    incomplete = incomplete_note(run_dir, n_batches)
+    if incomplete:
+        typer.echo(incomplete, err=True)
+        raise typer.Exit(EXIT_INCOMPLETE)
+
+
+HELP = inspect.cleandoc(eval_command.__doc__) + "\n\n" + exit_codes_help()
+"""`rtnav eval --help`: the docstring and the exit codes."""
+
+
+def check_out(out: Path, resume: bool, overwrite: bool) -> None:
+    """The one-line exit-2 errors of --out, --resume and --overwrite that need nothing built:
+    an existing run without either flag, both flags, a folder that is no run."""
+    from rtnav.evaluation.results import is_run_dir, remove_run
+
+    if resume and overwrite:
+        fail("--resume continues the run in --out and --overwrite replaces it: pass one")
+    if is_run_dir(out):
+        if not (resume or overwrite):
+            fail(
+                f"{out} already holds a run: pass --resume to continue it or --overwrite to "
+                "replace it"
+            )
+        if overwrite:
+            try:
+                remove_run(out, dry_run=True)
+            except ValueError as err:
+                fail(str(err))
+    elif out.exists() and (not out.is_dir() or any(out.iterdir())):
+        fail(f"{out} exists and is not an rtnav run directory; choose another --out")
+
+
+def open_run(out: Path, resolved: dict, resume: bool, overwrite: bool, n_batches: int):
+    """The run directory of this run: the earlier run removed first with --overwrite, kept
+    and verified with --resume (which batches are kept and which run, and why, on stderr)."""
+    from rtnav.cli.report_cmd import ranges
+    from rtnav.evaluation.results import RunDir, is_run_dir, remove_run
+
+    if overwrite and is_run_dir(out):
+        remove_run(out)
+        typer.echo(f"removed the earlier run in {out} (--overwrite)", err=True)
+    elif resume and not is_run_dir(out):
+        typer.echo(f"nothing to resume in {out}: starting a new run", err=True)
+        resume = False
+    run_dir = RunDir(out, resolved, resume)
+    if resume:
+        kept, todo = run_dir.resume_plan(n_batches)
+        if kept:
+            typer.echo(
+                f"resume: keeping {len(kept)} batch(es) whose files match their checksums: "
+                f"{ranges(kept)}",
+                err=True,
+            )
+        unsaved = [i for i, why in todo.items() if why == "not saved"]
+        for i, why in todo.items():
+            if why != "not saved":
+                typer.echo(f"resume: rerunning batch {i}: {why}", err=True)
+        if unsaved:
+            typer.echo(
+                f"resume: running {len(unsaved)} batch(es) not saved yet: {ranges(unsaved)}",
+                err=True,
+            )
+        if not todo:
+            typer.echo("resume: every batch is saved and intact; nothing to run", err=True)
+    return run_dir

@@ -7,9 +7,11 @@ import typer
 from rtnav.cli import (
     episodes_cmd,
     eval_cmd,
+    list_cmd,
     locomotion_cmd,
     logs_cmd,
     reliability_cmd,
+    report_cmd,
     reproduce_cmd,
     scene_cmd,
     serve_cmd,
@@ -32,7 +34,9 @@ app.add_typer(surrogate_cmd.app, name="surrogate")
 app.add_typer(logs_cmd.app, name="logs")
 app.add_typer(reliability_cmd.app, name="reliability")
 app.add_typer(locomotion_cmd.app, name="locomotion")
-app.command("eval")(eval_cmd.eval_command)
+app.command("eval", help=eval_cmd.HELP)(eval_cmd.eval_command)
+app.command("report")(report_cmd.report_command)
+app.command("list")(list_cmd.list_command)
 app.command("reproduce")(reproduce_cmd.reproduce_command)
 app.command("serve-policy")(serve_cmd.serve_policy_command)
 

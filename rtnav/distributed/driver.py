@@ -202,8 +202,9 @@ def eval_on_ray(
     node_servers: str | None = None,
 ) -> RunDir:
     """`rtnav eval --ray ADDRESS`: the run directory (the resolved config of a local run, so
-    either can resume the other) filled by run_distributed. A shard that failed for good
-    ends the command with exit code 1 after the rest is saved."""
+    either can resume the other) filled by run_distributed. A shard that failed for good is
+    reported on stderr and its batches stay unsaved (`rtnav eval` then writes the tables of
+    the rest and exits 3)."""
     import sys
 
     from tqdm import tqdm
@@ -234,7 +235,6 @@ def eval_on_ray(
         )
     except ShardsFailed as err:
         print(f"rtnav: {err}", file=sys.stderr)
-        raise SystemExit(1) from None
     finally:
         bar.close()
     return run_dir

@@ -211,11 +211,11 @@ def _foreign(root: Path) -> list[str]:
     )
 
 
-def remove_run(root: Path) -> None:
+def remove_run(root: Path, dry_run: bool = False) -> None:
     """Remove the run in root (`rtnav eval --overwrite`), leaving the empty folder. Only a
     folder that holds a run and nothing else: anything else raises ValueError and nothing is
     removed. The manifest goes last, so a removal cut short leaves a run whose missing
-    batches --resume reruns and that --overwrite removes again."""
+    batches --resume reruns and that --overwrite removes again. dry_run: only the checks."""
     root = Path(root)
     if not is_run_dir(root):
         raise ValueError(
@@ -228,6 +228,8 @@ def remove_run(root: Path) -> None:
             f"{root} holds files that are no part of a run ({shown}); nothing removed: move "
             "them or choose another --out"
         )
+    if dry_run:
+        return
     for p in sorted(root.iterdir(), key=lambda p: p.name == MANIFEST):
         if p.is_dir() and not p.is_symlink():
             shutil.rmtree(p)

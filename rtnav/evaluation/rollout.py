@@ -134,7 +134,7 @@ def _estimate(ro: Rollout, rc: decision.RowConfig, true_pose, rows, s: StepSetti
         guard = GuardConfig(thresholds=rc.thresholds[:n], mode=rc.gate[:n])
         tr_on, est_on = paper_tracker.track(
             head[0], head[1], head[2], ro.scan_pts[:n], ro.scan_mask[:n], s.tracker,
-            model=s.reliability, guard=guard,
+            model=s.reliability, guard=guard, rules=rc.tracker_head(n),
         )  # fmt: skip
         online = rc.estimate[:n] == ESTIMATE_ONLINE
         believe = online & rc.belief[:n]
