@@ -46,10 +46,11 @@ class Reason(IntEnum):
     VER_NO_STOP_REQUEST = 304  # no STOP request and no reason to force: VLA action kept
     VER_DEFER_EXHAUSTED = 305  # STOP accepted after the configured number of consecutive defers
     VER_VETO_DRIVE = 306  # continuing the drive towards home after a veto
-    VER_VETO_GUARD_BLOCKED = 307  # veto wanted, reliability guard refused: treated as a defer
+    VER_VETO_GUARD_BLOCKED = 307  # veto wanted, guard refused, veto_defers row: treated as a defer
     VER_FORCE_GUARD_BLOCKED = 308  # forced stop wanted, reliability guard refused: VLA kept
     VER_OFF = 309  # verifier off for this row: VLA action (STOP included) passed through
     VER_DEFER_HELD = 310  # deferrals used up, evidence still weak: the STOP is still not executed
+    VER_VETO_GUARD_STOP = 311  # veto wanted, reliability guard refused: the STOP request stands
 
     # Stuck recovery (rtnav.interfaces.stuck_recovery).
     STUCK_IDLE = 400  # not stuck: VLA action kept
@@ -102,6 +103,7 @@ class Reason(IntEnum):
     REMOTE_UNREACHABLE = 800
     REMOTE_TIMEOUT = 801
     REMOTE_SERVER_ERROR = 802
+    REMOTE_DISCONNECTED = 803
     REMOTE_REPLY_MALFORMED = 810
     REMOTE_REPLY_OVERSIZED = 811
 

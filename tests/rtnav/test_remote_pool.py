@@ -203,8 +203,9 @@ def test_lying_and_truncated_frames():
             [cut.endpoint], max_attempts=2, retry_backoff_s=0.0, revive_after_s=0.01
         ) as pol:
             d = pol.decide(observation(1), ["go"])
-        assert d.infra_failed[0] and d.reason[0] == RemoteReason.UNREACHABLE
-        assert d.attempts[0] == 2
+        # Connected, then closed mid-reply: not "unreachable".
+        assert d.infra_failed[0] and d.reason[0] == RemoteReason.DISCONNECTED
+        assert d.attempts[0] == 2 and "closed after" in d.detail[0]
     finally:
         huge.close()
         cut.close()
@@ -238,3 +239,66 @@ def test_query_carries_task_or_prompt_and_bad_inputs_raise():
         RemoteConfig(servers=("nowhere",))
     with pytest.raises(ValueError, match="ws://"):
         RemoteConfig(servers=("127.0.0.1:1",), protocol="vla-eval")
+
+
+class SilentServer:
+    """Accepts connections and reads requests but never answers (a hung model server)."""
+
+    def __init__(self):
+        self.sock = socket.create_server(("127.0.0.1", 0))
+        self.endpoint = f"127.0.0.1:{self.sock.getsockname()[1]}"
+        self.conns = []
+        threading.Thread(target=self._serve, daemon=True).start()
+
+    def _serve(self):
+        while True:
+            try:
+                conn, _ = self.sock.accept()
+            except OSError:
+                return
+            self.conns.append(conn)  # kept open, never answered
+
+    def close(self):
+        self.sock.close()
+        for c in self.conns:
+            c.close()
+
+
+def test_each_infrastructure_failure_has_its_own_code():
+    """No listener: UNREACHABLE; a hung server: TIMEOUT; a server dropping the connection
+    mid-reply: DISCONNECTED; all infrastructure (no action), each named REMOTE_<fault>."""
+    silent = SilentServer()
+    dropper = RawServer((50).to_bytes(8, "big") + b'"move')  # 6 of 50 bytes, then closes
+    cases = [
+        (f"127.0.0.1:{_free_port()}", RemoteReason.UNREACHABLE),
+        (silent.endpoint, RemoteReason.TIMEOUT),
+        (dropper.endpoint, RemoteReason.DISCONNECTED),
+    ]
+    try:
+        for endpoint, want in cases:
+            cfg = dict(max_attempts=2, retry_backoff_s=0.0, revive_after_s=0.01)
+            with policy([endpoint], request_timeout_s=0.3, **cfg) as pol:
+                d = pol.decide(observation(2), ["go", "go"])
+            assert d.infra_failed.all() and (d.reason == int(want)).all(), (want, d.detail)
+            assert is_infrastructure(d.reason).all() and (d.kind == STOP).all()
+            assert names_table()[int(want)] == "REMOTE_" + want.name
+            assert Reason(int(want)).name == "REMOTE_" + want.name
+    finally:
+        silent.close()
+        dropper.close()
+
+
+def test_rows_out_of_time_before_any_attempt_time_out():
+    """Rows still queued for a busy server when the row deadline passes timed out (they were
+    never refused); the row being served gets its answer."""
+    slow = NavilaServer(latency_s=0.8).start()
+    try:
+        cfg = dict(request_timeout_s=5.0, row_deadline_s=0.4, concurrency=1)
+        with policy([slow.endpoint], **cfg) as pol:
+            d = pol.decide(observation(3), instructions(3))
+    finally:
+        slow.close()
+    served = ~d.infra_failed
+    assert served.sum() == 1 and d.attempts[served][0] == 1
+    assert (d.reason[~served] == RemoteReason.TIMEOUT).all() and (d.attempts[~served] == 0).all()
+    assert all("row deadline" in d.detail[i] for i in np.flatnonzero(~served))

@@ -17,6 +17,7 @@ from vla_eval.model_servers.base import ModelServer  # noqa: E402
 from vla_eval.protocol import messages as m  # noqa: E402
 
 from rtnav.cli.main import app  # noqa: E402
+from rtnav.envs import row_keys  # noqa: E402
 from rtnav.policies.actions import LEFT, RIGHT, check_actions, format_action  # noqa: E402
 from rtnav.policies.oracle_expert import OracleExpert  # noqa: E402
 from rtnav.policies.policy import Action  # noqa: E402
@@ -114,7 +115,7 @@ def test_privileged_row_only_to_servers_that_ask():
     rec = Recorder(wants_observation=True)
     obs = observation(2, 0)
     with BackgroundServer(rec) as url, remote([url]) as pol:
-        pol.decide(obs, ["stop", "stop"], key=jax.random.PRNGKey(7))
+        pol.decide(obs, ["stop", "stop"], key=jax.random.split(jax.random.PRNGKey(7), 2))
     sent = [p for _, p in rec.of("obs")]
     by_yaw = sorted(sent, key=lambda p: float(p["rtnav_observation"]["pose"][2]))
     for i, p in enumerate(by_yaw):
@@ -122,63 +123,69 @@ def test_privileged_row_only_to_servers_that_ask():
         np.testing.assert_array_equal(row["pose"], obs.pose[i])
         np.testing.assert_array_equal(row["path"], obs.path[i])
         assert row["phase"].dtype == np.int32 and row["path_mask"].dtype == bool
-        np.testing.assert_array_equal(p["rtnav_key"], np.asarray(jax.random.PRNGKey(7)))
+        want = jax.random.split(jax.random.PRNGKey(7), 2)[i]  # each row its own key
+        np.testing.assert_array_equal(p["rtnav_key"], np.asarray(want))
 
 
 @struct.dataclass
 class _RowState:
-    row_id: jax.Array
+    leg_step: jax.Array
 
 
 class DicePolicy:
-    """Draws every action from fold_in(key, row_id): tells whether keys and rows arrive."""
+    """Draws every action from the row's own key: tells whether each row's key arrives."""
 
     name, jittable, needs_rgb = "dice", True, False
 
     def init(self, batch, key):
-        return _RowState(jnp.arange(batch, dtype=jnp.int32))
+        return _RowState(jnp.zeros((batch,), jnp.int32))
 
     def reset(self, state, rows, key):
         return state
 
     def act(self, state, obs, key):
-        keys = jax.vmap(lambda r: jax.random.fold_in(key, r))(state.row_id)
+        keys = row_keys.per_row(key, obs.leg_step.shape[0])
         kind = jax.vmap(lambda k: jax.random.randint(k, (), 0, 3))(keys).astype(jnp.int32)
         return state, Action(kind=kind, chunks=jnp.ones_like(kind) + (obs.leg_step % 3))
 
 
-def test_served_policies_decide_from_the_clients_key_and_row_ids():
+def test_served_policies_decide_from_each_rows_key():
     b, rows = 12, list(range(40, 52))
     obs = observation(b, leg_step=1)
-    key = jax.random.PRNGKey(5)
+    keys = jax.random.split(jax.random.PRNGKey(5), b)
     with BackgroundServer(PolicyModelServer(DicePolicy(), max_batch_size=4)) as url:
         with remote([url]) as pol:
-            d = pol.decide(obs, ["go"] * b, key=key, row_ids=rows)
-            again = pol.decide(obs, ["go"] * b, key=key, row_ids=rows)
-            other = pol.decide(obs, ["go"] * b, key=jax.random.PRNGKey(6), row_ids=rows)
-    # What the policy draws in process for these row ids and this key, however the server
-    # batched the concurrent sessions.
-    _, want = DicePolicy().act(_RowState(jnp.asarray(rows, jnp.int32)), obs, key)
+            d = pol.decide(obs, ["go"] * b, key=keys, row_ids=rows)
+            again = pol.decide(obs, ["go"] * b, key=keys, row_ids=rows)
+            other = pol.decide(obs, ["go"] * b, key=keys[::-1], row_ids=rows)
+            one = pol.decide(obs, ["go"] * b, key=jax.random.PRNGKey(5), row_ids=rows)
+    # What the policy draws in process from these per-row keys, however the server batched
+    # the concurrent sessions.
+    _, want = DicePolicy().act(_RowState(jnp.zeros((b,), jnp.int32)), obs, keys)
     np.testing.assert_array_equal(d.kind, np.asarray(want.kind))
     np.testing.assert_array_equal(d.chunks, 2)
     np.testing.assert_array_equal(again.kind, d.kind)
     assert (other.kind != d.kind).any()
+    # One key for the sub-batch: each row gets it folded with its row id.
+    folded = row_keys.fold_rows(jnp.broadcast_to(jax.random.PRNGKey(5), (b, 2)), jnp.array(rows))
+    _, want_one = DicePolicy().act(_RowState(jnp.zeros((b,), jnp.int32)), obs, folded)
+    np.testing.assert_array_equal(one.kind, np.asarray(want_one.kind))
 
 
 def test_served_surrogate_matches_the_documented_derivation():
     b, rows = 4, [20, 21, 22, 23]
     obs = observation(b, leg_step=3, phase=2)
-    key = jax.random.PRNGKey(3)
+    keys = jax.random.split(jax.random.PRNGKey(3), b)
     server = PolicyModelServer(SurrogatePolicy(), max_batch_size=1)  # one compiled shape
     with BackgroundServer(server) as url, remote([url]) as pol:
-        d = pol.decide(obs, ["go"] * b, key=key, row_ids=rows)
+        d = pol.decide(obs, ["go"] * b, key=keys, row_ids=rows)
     check_actions(d.kind, d.chunks)
     assert not d.infra_failed.any()
-    # Each row decided directly, batch 1: a state drawn from the salted key with the client's
-    # row id as its random-stream id, then act with the key.
-    for i, row_id in enumerate(rows):
+    # Each row decided directly, batch 1: a state drawn from the row's salted key, then act
+    # with the row's key.
+    for i in range(b):
         row = jax.tree.map(lambda x, i=i: x[i : i + 1], obs)
-        _, a = server._act(server._fresh_state(row_id, key), row, key)
+        _, a = server._act(server._fresh_state(keys[i]), row, keys[i][None])
         assert (d.kind[i], d.chunks[i]) == (int(a.kind[0]), int(a.chunks[0]))
 
 
@@ -237,7 +244,7 @@ class RawServer:
             if msg.type == m.MessageType.HELLO:
                 hello = m.Message(m.MessageType.HELLO, m.make_hello_payload(), seq=msg.seq)
                 await ws.send(m.pack_message(hello))
-            elif msg.type == m.MessageType.OBSERVATION:
+            elif msg.type == m.MessageType.OBSERVATION and self.reply is not None:
                 await ws.send(self.reply(msg.seq))
 
     def close(self):
@@ -289,6 +296,40 @@ def test_server_errors_are_retried_then_infrastructure_failures():
         server.close()
     assert d.infra_failed.all() and (d.reason == RemoteReason.SERVER_ERROR).all()
     assert (d.attempts == 2).all() and "boom" in d.detail[0]
+
+
+class _Drop(Exception):
+    """Raised by a RawServer reply to close the session instead of answering."""
+
+
+def _drop(seq):
+    raise _Drop
+
+
+def test_vla_eval_infrastructure_failures_are_told_apart():
+    """Nothing listening: UNREACHABLE; a session that never answers: TIMEOUT; a server
+    closing the session instead of answering: DISCONNECTED."""
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        free = f"ws://127.0.0.1:{sock.getsockname()[1]}"
+    cfg = dict(max_attempts=2, retry_backoff_s=0.0, revive_after_s=0.01, request_timeout_s=0.5)
+    with remote([free], **cfg) as pol:
+        d = pol.decide(observation(1), ["go"])
+    assert d.infra_failed[0] and d.reason[0] == RemoteReason.UNREACHABLE, d.detail
+
+    silent = RawServer(None)  # greets, then never answers an observation
+    dropper = RawServer(_drop)
+    try:
+        for server, want in ((silent, RemoteReason.TIMEOUT), (dropper, RemoteReason.DISCONNECTED)):
+            with remote([server.url], **cfg) as pol:
+                d = pol.decide(observation(1), ["go"])
+            assert d.infra_failed[0] and d.reason[0] == int(want), (want, d.detail)
+            assert Reason(int(d.reason[0])).name == "REMOTE_" + want.name
+    finally:
+        silent.close()
+        dropper.close()
 
 
 def test_serve_policy_cli_rejects_bad_options():

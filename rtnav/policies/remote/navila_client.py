@@ -9,7 +9,8 @@ around `query` itself, so `query` is the task (instruction + hint) unless config
 
 Replies are bounded (`max_reply_bytes`): a larger one is not read (REPLY_OVERSIZED), a body
 that is not a JSON string is REPLY_MALFORMED; both still count as answers from a live server.
-No reply at all (refused, reset, closed early) raises ServerFault for the pool to retry.
+No reply at all raises ServerFault for the pool to retry: UNREACHABLE when no connection opens
+(refused, no route), DISCONNECTED when it drops before a whole reply (reset, closed early).
 """
 
 from __future__ import annotations
@@ -94,7 +95,8 @@ class NavilaTransport:
         except FrameTooLarge as err:
             return RemoteReply(problem=RemoteReason.REPLY_OVERSIZED, detail=str(err))
         except (IncompleteFrame, ConnectionError, OSError) as err:
-            raise ServerFault(RemoteReason.UNREACHABLE, f"{endpoint}: {err}") from None
+            # Connected, then dropped: the server died or closed mid-reply.
+            raise ServerFault(RemoteReason.DISCONNECTED, f"{endpoint}: {err}") from None
         finally:
             writer.close()
             with contextlib.suppress(Exception):

@@ -9,8 +9,9 @@ servers, which may batch concurrent sessions); a free server takes the next read
 least busy server first. Sticky transports (sessions with server-side state, as
 vla-eval's) keep a row on the server that answered it last, as long as that server is alive.
 
-Faults: a request that runs past `request_timeout_s`, or whose server refuses or drops the
-connection, marks that server dead and is retried on another one after a backoff
+Faults: a request that runs past `request_timeout_s` (TIMEOUT), whose server cannot be
+reached (UNREACHABLE: refused, no route) or drops the connection before a whole reply
+(DISCONNECTED) marks that server dead and is retried on another one after a backoff
 (`retry_backoff_s`, doubling per attempt). A dead server is left alone for `revive_after_s`
 (doubling per consecutive death, up to `revive_max_s`) while others are alive, and then tried
 again with one real request; if it answers it is back in the pool. When no server is alive,
@@ -32,7 +33,7 @@ from collections.abc import Coroutine, Hashable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from rtnav.policies.remote.reasons import RemoteReason
+from rtnav.policies.remote.reasons import INFRASTRUCTURE, RemoteReason
 
 
 @dataclass(frozen=True)
@@ -66,10 +67,11 @@ class PoolConfig:
 class ServerFault(Exception):
     """A request got no usable reply from its server: retry it elsewhere.
 
-    kind: UNREACHABLE / TIMEOUT (the server counts as dead) or SERVER_ERROR (alive)."""
+    kind: UNREACHABLE / TIMEOUT / DISCONNECTED (the server counts as dead) or SERVER_ERROR
+    (alive)."""
 
     def __init__(self, kind: RemoteReason, detail: str):
-        if kind not in (RemoteReason.UNREACHABLE, RemoteReason.TIMEOUT, RemoteReason.SERVER_ERROR):
+        if kind not in INFRASTRUCTURE:
             raise ValueError(f"not a fault kind: {kind!r}")
         super().__init__(f"{kind.name.lower()}: {detail}")
         self.kind = kind
@@ -93,7 +95,8 @@ class Job:
 @dataclass(frozen=True)
 class JobResult:
     """reply: the transport's reply (None when failed); fault: the last fault when no server
-    answered (RemoteReason UNREACHABLE / TIMEOUT / SERVER_ERROR), else None; attempts: requests
+    answered (an infrastructure RemoteReason; TIMEOUT when the row deadline passed before any
+    attempt ended), else None; attempts: requests
     sent for the job; server: index of the server that answered (-1 if none)."""
 
     reply: Any
@@ -299,9 +302,13 @@ class ServerPool:
             remaining -= 1
 
         def failed(st: _JobState, detail: str | None = None) -> JobResult:
+            # The last attempt's fault says why; a job out of time before any attempt ended
+            # (servers busy, or its one attempt still running) timed out.
             fault = st.last_fault
-            kind = fault.kind if fault is not None else RemoteReason.UNREACHABLE
+            kind = fault.kind if fault is not None else RemoteReason.TIMEOUT
             text = detail or (fault.detail if fault is not None else "no server was available")
+            if fault is not None and detail:
+                text = f"{detail}; last fault: {fault}"
             return JobResult(None, kind, st.attempts, -1, text)
 
         async def prepare(st: _JobState) -> None:
@@ -323,6 +330,10 @@ class ServerPool:
             except TimeoutError:
                 detail = f"no reply within {c.request_timeout_s} s"
                 fault = ServerFault(RemoteReason.TIMEOUT, detail)
+            except ConnectionRefusedError as err:
+                fault = ServerFault(RemoteReason.UNREACHABLE, f"{type(err).__name__}: {err}")
+            except ConnectionError as err:  # reset, aborted, closed (a transport's raw error)
+                fault = ServerFault(RemoteReason.DISCONNECTED, f"{type(err).__name__}: {err}")
             except OSError as err:
                 fault = ServerFault(RemoteReason.UNREACHABLE, f"{type(err).__name__}: {err}")
             finally:

@@ -138,7 +138,7 @@ class _Session:
             except websockets.exceptions.ConnectionClosed as err:
                 if err.sent is not None and err.sent.code == 1009:  # we refused a big message
                     raise _Unusable(RemoteReason.REPLY_OVERSIZED, str(err)) from None
-                raise ServerFault(RemoteReason.UNREACHABLE, f"connection closed: {err}") from None
+                raise ServerFault(RemoteReason.DISCONNECTED, f"connection closed: {err}") from None
             if isinstance(data, str):
                 raise _Unusable(RemoteReason.REPLY_MALFORMED, "text frame, not msgpack")
             try:
@@ -217,7 +217,9 @@ class VlaEvalTransport:
                 compression=None,
                 close_timeout=1.0,
             )
-        except (OSError, TimeoutError, websockets.exceptions.InvalidHandshake) as err:
+        except TimeoutError as err:  # connected (or not) but no handshake within open_timeout
+            raise ServerFault(RemoteReason.TIMEOUT, f"{endpoint}: opening: {err}") from None
+        except (OSError, websockets.exceptions.InvalidHandshake) as err:
             raise ServerFault(RemoteReason.UNREACHABLE, f"{endpoint}: {err}") from None
         session = _Session(ws, m)
         try:
@@ -262,7 +264,7 @@ class VlaEvalTransport:
             import websockets
 
             if isinstance(err, OSError | websockets.exceptions.WebSocketException):
-                raise ServerFault(RemoteReason.UNREACHABLE, f"{endpoint}: {err}") from None
+                raise ServerFault(RemoteReason.DISCONNECTED, f"{endpoint}: {err}") from None
             raise
 
     def _drop(self, key) -> None:
