@@ -95,7 +95,8 @@ def _ask_policy(engine: HostEngine, pre, rows: np.ndarray, k_pol, seconds: float
     if policy.needs_rgb:
         changed = rows[np.asarray(obs.leg_step) == 0]
         images = engine.frames(rows, np.asarray(obs.pose), seconds, changed)
-    d = policy.act_host(obs, instructions, hints, images, row_ids=rows, key=k_pol)
+    keys = np.asarray(k_pol)[rows]  # the deciding rows' own keys
+    d = policy.act_host(obs, instructions, hints, images, row_ids=rows, key=keys)
     return _host_decision(d, rows.size, policy.name)
 
 

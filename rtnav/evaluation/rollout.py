@@ -27,8 +27,9 @@ import jax.numpy as jnp
 from flax import struct
 
 from rtnav import protocol
-from rtnav.envs import lidar
+from rtnav.envs import lidar, row_keys
 from rtnav.envs.bodies.body import Body, BodyState
+from rtnav.evaluation import row_streams
 from rtnav.evaluation.configurations import ESTIMATE_ONLINE
 from rtnav.interfaces import decision
 from rtnav.kernels import pose2d
@@ -408,8 +409,9 @@ def chunk_step(
     key: jax.Array,
 ) -> tuple[Rollout, dict]:
     """Advance every row by one chunk with a jittable policy (pre_decision, policy.act on
-    every row, post_decision); returns the new rollout and this chunk's log [B]."""
-    k_pol, k_body, k_scan = jax.random.split(key, 3)
+    every row, post_decision); returns the new rollout and this chunk's log [B].
+    key: [B, 2] the chunk's per-row keys (row_streams: fold_in(leg key, t))."""
+    k_pol, k_body, k_scan = row_keys.split_rows(key, 3)
     pre = pre_decision(body, s, world, spec, rc, ro)
     policy_new, proposal = policy.act(ro.policy, pre.obs, k_pol)
     return post_decision(body, s, world, spec, rc, ro, pre, policy_new, proposal, k_body, k_scan)
@@ -421,13 +423,13 @@ def running(ro: Rollout) -> jax.Array:
 
 
 def make_block(body: Body, policy: Policy, s: StepSettings, length: int):
-    """A jitted function advancing `length` chunks: (world, spec, rc, ro, key, t0) ->
-    (ro, logs with leading axis [length, B])."""
+    """A jitted function advancing `length` chunks: (world, spec, rc, ro, keys [B, 2] of the
+    rows' legs, t0) -> (ro, logs with leading axis [length, B])."""
 
-    def block(world, spec, rc, ro, key, t0):
+    def block(world, spec, rc, ro, keys, t0):
         def one(carry, t):
             ro = carry
-            ro, log = chunk_step(body, policy, s, world, spec, rc, ro, jax.random.fold_in(key, t))
+            ro, log = chunk_step(body, policy, s, world, spec, rc, ro, row_keys.fold_rows(keys, t))
             log["t"] = jnp.full(ro.leg_step.shape, t, jnp.int32)
             return ro, log
 
@@ -436,16 +438,11 @@ def make_block(body: Body, policy: Policy, s: StepSettings, length: int):
     return jax.jit(block)
 
 
-def chunk_keys(key: jax.Array, t) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """(k_policy, k_body, k_scan) of chunk t of a leg keyed `key` (as make_block derives)."""
-    return tuple(jax.random.split(jax.random.fold_in(key, t), 3))
-
-
 def make_host_step(body: Body, s: StepSettings):
     """The host path's two jitted halves of a chunk (for policies with jittable False):
 
-    pre(world, spec, rc, ro, key, t) -> (PreDecision, k_policy)
-    post(world, spec, rc, ro, pre, kind [B], chunks [B], infra [B] bool, reason [B], key, t)
+    pre(world, spec, rc, ro, keys, t) -> (PreDecision, k_policy [B, 2])
+    post(world, spec, rc, ro, pre, kind [B], chunks [B], infra [B] bool, reason [B], keys, t)
         -> (ro, log [B])
 
     Between them the host asks the policy for the deciding rows and scatters its answers into
@@ -453,12 +450,12 @@ def make_host_step(body: Body, s: StepSettings):
     policy that answers like a jittable one gives the same decisions and outcomes; floats agree
     to float32 rounding (the two halves compile and fuse apart)."""
 
-    def pre(world, spec, rc, ro, key, t):
-        k_pol, _, _ = chunk_keys(key, t)
+    def pre(world, spec, rc, ro, keys, t):
+        k_pol, _, _ = row_streams.chunk_keys(keys, t)
         return pre_decision(body, s, world, spec, rc, ro), k_pol
 
-    def post(world, spec, rc, ro, pre, kind, chunks, infra, reason, key, t):
-        _, k_body, k_scan = chunk_keys(key, t)
+    def post(world, spec, rc, ro, pre, kind, chunks, infra, reason, keys, t):
+        _, k_body, k_scan = row_streams.chunk_keys(keys, t)
         proposal = Action(kind=kind, chunks=chunks)
         ro, log = post_decision(
             body, s, world, spec, rc, ro, pre, ro.policy, proposal, k_body, k_scan, infra, reason

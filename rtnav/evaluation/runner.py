@@ -17,8 +17,9 @@ obs: the sub-batch's Observation, numpy leaves [b, ...]; instructions: b str, th
 leg's instruction text of each row (the batch's instruction table by obs.instruction_id);
 hints: b entries, the exact D1 text (rtnav.interfaces.hint.format_hint) where the hint is shown,
 else None; images: None unless `policy.needs_rgb`, then what `Engine.frames` returns; rows:
-[b] int, each row's index in the leg's batch; k_policy: the chunk's policy key (the one a
-jittable policy would get). d has kind and chunks ([b] int32) and optionally infra_failed
+[b] int, each row's index in the leg's batch; k_policy: [b, 2] the deciding rows' policy
+keys of the chunk (the ones a jittable policy would get; rtnav.evaluation.row_streams).
+d has kind and chunks ([b] int32) and optionally infra_failed
 ([b] bool) and reason ([b] int32, logged as the decision table's `policy_reason`); the
 host policy keeps any per-row state itself (a leg starts at leg_step 0).
 After the chunk, rows whose leg ended are passed to `policy.end_rows(rows, results)` when the
@@ -60,12 +61,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from rtnav import protocol
-from rtnav.envs import lidar
+from rtnav.envs import lidar, row_keys
 from rtnav.envs.bodies.body import Body
 from rtnav.envs.episodes import Episode
 from rtnav.envs.scenes.scene import Scene
 from rtnav.envs.world import build_world
-from rtnav.evaluation import host_leg
+from rtnav.evaluation import host_leg, row_streams
 from rtnav.evaluation.configurations import ESTIMATE_ONLINE, Configuration, row_arrays
 from rtnav.evaluation.host_leg import LegContext
 from rtnav.evaluation.leg_tables import episode_columns, step_columns
@@ -228,8 +229,8 @@ def _max_chunks(engine: Engine, leg: int) -> int:
 
 def _place(engine: Engine, world, spec, rc, ro, key):
     """A leg's inputs on the engine's devices: rows padded to a multiple of the device count
-    (the padded rows take no part in the leg) and split, shared values replicated. Returns
-    (inputs, their shardings, the real batch size)."""
+    (the padded rows take no part in the leg) and split, the rows' leg keys [B, 2] with them.
+    Returns (inputs, their shardings, the real batch size)."""
     p = engine.rows()
     b = int(ro.leg_step.shape[0])
     to = p.padded(b)
@@ -242,7 +243,9 @@ def _place(engine: Engine, world, spec, rc, ro, key):
             end_reason=jnp.where(keep, ro.status.end_reason, protocol.END_NOT_STARTED),
         )
         ro = ro.replace(status=status, confirm_left=jnp.where(keep, ro.confirm_left, 0))
-    shardings = (p.world(world), p.per_row(spec), p.per_row(rc), p.per_row(ro), p.replicated)
+    if to != b:
+        key = pad_rows(key, b, to)
+    shardings = (p.world(world), p.per_row(spec), p.per_row(rc), p.per_row(ro), p.per_row(key))
     return jax.device_put((world, spec, rc, ro, key), shardings), shardings, b
 
 
@@ -306,9 +309,10 @@ def _first_state(body: Body, lidar_cfg, memory_cfg, world, starts, k_body, k_sca
     return body_state, odom, memory, pts, msk
 
 
-def _initial(engine: Engine, world, starts: np.ndarray, key, goal_distance) -> Rollout:
+def _initial(engine: Engine, world, starts: np.ndarray, keys, goal_distance) -> Rollout:
+    """The Outbound's first state; keys: [B, 2] the rows' Outbound leg keys."""
     b = starts.shape[0]
-    k_body, k_scan, k_pol = jax.random.split(key, 3)
+    k_body, k_scan, k_pol = row_keys.split_rows(keys, 3)
     first = engine.start()(world, jnp.asarray(starts), k_body, k_scan)
     body_state, odom, memory, pts, msk = first
     zeros = jnp.zeros((b,), jnp.int32)
@@ -346,10 +350,12 @@ def run_batch(
     batch_index: int,
     progress: Callable[[int], None] | None = None,
 ) -> tuple[dict, dict]:
-    """One batch: returns (episode table columns, decision table columns)."""
-    key = jax.random.fold_in(jax.random.PRNGKey(engine.runner.seed), batch_index)
-    k_out, k_fork, k_ret = jax.random.split(key, 3)
+    """One batch: returns (episode table columns, decision table columns). Every row's
+    random draws come from its own streams (row_streams: seed, episode, configuration, leg),
+    so the batch's size and composition change no row's outcome."""
     n = len(episodes)
+    ep_keys = row_streams.episode_keys(engine.runner.seed, [e.episode_id for e in episodes])
+    k_out = row_streams.outbound_keys(ep_keys)
     rows_scenes = [scenes[e.scene_seed] for e in episodes]
     world, _ = build_world(rows_scenes, engine.body)
     starts = np.stack([e.start for e in episodes]).astype(np.float32)
@@ -380,6 +386,8 @@ def run_batch(
     reverse = [reverse_of[e] for e in ep_of_row]
     ret_spec = _spec(engine, RETURN, list(s0), [r.path for r in reverse], 2 * ep_of_row + 1)
     b = len(ep_of_row)
+    ret_leg = row_streams.return_keys(ep_keys[ep_of_row], [configs[i].name for i in cfg_of_row])
+    k_fork, k_ret = row_keys.split_rows(ret_leg, 2)
     zeros = jnp.zeros((b,), jnp.int32)
     ret_ro = forked.replace(
         tracker=paper_tracker.init_tracker(forked.memory, forked.odom, ready, engine.tracker),

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from rtnav.envs import row_keys
 from rtnav.envs.bodies.body import Body
 from rtnav.envs.world import World
 from rtnav.policies import path_geometry as pg
@@ -77,7 +78,8 @@ def path_hint(
 
 def make_leg_rollout(policy: Policy, body: Body, config: RolloutConfig | None = None):
     """Jitted fn(world, policy_state, starts [B, 3], path [B, W, 2], path_mask [B, W],
-    phase [B] int32, hints_on [B] bool, key) -> PolicyLegResult. The body starts at rest at
+    phase [B] int32, hints_on [B] bool, key) -> PolicyLegResult; key: one per row, or a single key
+    split per row (rtnav.envs.row_keys). The body starts at rest at
     `starts` (x, y, yaw); the goal is the path's end."""
     if not policy.jittable:
         raise ValueError(f"policy {policy.name!r} is not jittable")
@@ -94,6 +96,7 @@ def make_leg_rollout(policy: Policy, body: Body, config: RolloutConfig | None = 
         key: jax.Array,
     ) -> PolicyLegResult:
         b = path.shape[0]
+        keys = row_keys.per_row(key, b)
         line = pg.polyline(path, path_mask)
         goal = pg.point_at(line, line.total)
         zeros = jnp.zeros((b,), jnp.int32)
@@ -118,7 +121,7 @@ def make_leg_rollout(policy: Policy, body: Body, config: RolloutConfig | None = 
                 hint_distance=h_dist,
                 hint_remaining=h_rem,
             )
-            new_state, act = policy.act(pstate, obs, jax.random.fold_in(key, t))
+            new_state, act = policy.act(pstate, obs, row_keys.fold_rows(keys, t))
             need = (q_left == 0) & ~stopped
             pstate = jax.tree_util.tree_map(
                 lambda n, o: jnp.where(need.reshape((b,) + (1,) * (n.ndim - 1)), n, o),
@@ -133,12 +136,12 @@ def make_leg_rollout(policy: Policy, body: Body, config: RolloutConfig | None = 
             cmd = jnp.where(moving[:, None], chunk_command(q_kind), 0.0)
             q_left = jnp.where(moving, q_left - 1, q_left)
             # Body noise draws from its own stream, apart from the policy's keys.
-            bstate = body.step(world, bstate, cmd, jax.random.fold_in(key, cfg.chunks + t))
+            bstate = body.step(world, bstate, cmd, row_keys.fold_rows(keys, cfg.chunks + t))
             decided = jnp.where(need, act.kind, -1).astype(jnp.int32)
             return (pstate, bstate, q_kind, q_left, n_dec, stopped, h_prog), (pose, decided)
 
         # Initialised inside the same compiled function: one compile instead of two.
-        body_state = body.init(world, starts, jax.random.fold_in(key, 2 * cfg.chunks))
+        body_state = body.init(world, starts, row_keys.fold_rows(keys, 2 * cfg.chunks))
         carry = (
             policy_state,
             body_state,

@@ -69,6 +69,9 @@ class Policy(Protocol):
 
     jittable: act() is a pure JAX function (fused into the compiled step).
     needs_rgb: the runner must render egocentric frames for it.
+    key: one PRNG key per row ([B, 2] raw or [B] typed keys; the runner derives them from what
+    each row is) or a single key, which the policy splits per row (rtnav.envs.row_keys). A
+    row's draws must come from its own key only, never from its position in the batch.
     """
 
     name: str

@@ -18,8 +18,9 @@ direction and size replace its own route action), which also removes part of its
 and ends a deviation stretch. Oscillation, stagnation and STOPs take precedence over the hint:
 information alone does not make the behaviour consistent.
 
-All randomness comes from the `key` argument, folded per row (`row_id`) and per decision
-(`leg_step`), so a row's draws do not depend on the rest of the batch.
+All randomness comes from the `key` argument: one key per row (or a single key split per row,
+rtnav.envs.row_keys), folded per decision (`leg_step`), so a row's draws do not depend on the
+rest of the batch.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from rtnav.envs import row_keys
 from rtnav.policies import path_geometry as pg
 from rtnav.policies.actions import (
     DEFAULT_VOCABULARY,
@@ -108,8 +110,6 @@ class SurrogateConfig:
 class SurrogateState:
     """Per-row surrogate state, leading axis B.
 
-    row_id: [B] int32 random-stream id of the row (init: 0..B-1; a runner may set equal ids on
-        rows that should share draws, e.g. one episode under several configurations).
     params: RowParams, [B] per field.
     fresh: [B] bool, no decision yet in this leg (the belief anchors at the first one).
     prev_pose: [B, 3] true pose at the previous decision (odometry increments).
@@ -123,7 +123,6 @@ class SurrogateState:
     mode: [B] int32 SurrogateMode of the last decision.
     """
 
-    row_id: jax.Array
     params: RowParams
     fresh: jax.Array
     prev_pose: jax.Array
@@ -204,7 +203,6 @@ class SurrogatePolicy:
             raise ValueError(f"batch must be >= 1, got {batch}")
         z = jnp.zeros((batch,), jnp.float32)
         state = SurrogateState(
-            row_id=jnp.arange(batch, dtype=jnp.int32),
             params=RowParams.broadcast(self.params, batch),
             fresh=jnp.ones((batch,), bool),
             prev_pose=jnp.zeros((batch, 3), jnp.float32),
@@ -226,16 +224,15 @@ class SurrogatePolicy:
         lo = self.config.min_overshoot
         p = 1.0 / (self.config.mean_overshoot - lo + 1.0)
 
-        def draws(row_id):
-            k1, k2, k3 = jax.random.split(jax.random.fold_in(key, row_id), 3)
+        def draws(k):
+            k1, k2, k3 = jax.random.split(k, 3)
             extra = jax.random.geometric(k2, p, dtype=jnp.int32) if p < 1 else jnp.int32(1)
             sign = jnp.where(jax.random.bernoulli(k3), 1, -1).astype(jnp.int32)
             return jax.random.uniform(k1, ()), lo - 1 + extra, sign
 
-        u, n, sign = jax.vmap(draws)(state.row_id)
         b = rows.shape[0]
+        u, n, sign = jax.vmap(draws)(row_keys.per_row(key, b))
         fresh = SurrogateState(
-            row_id=state.row_id,
             params=state.params,
             fresh=jnp.ones((b,), bool),
             prev_pose=jnp.zeros((b, 3), jnp.float32),
@@ -255,7 +252,7 @@ class SurrogatePolicy:
     ) -> SurrogateState:
         """The state with `params` on rows [B] bool (all rows when None)."""
         if rows is None:
-            rows = jnp.ones(state.row_id.shape, bool)
+            rows = jnp.ones(state.fresh.shape, bool)
         return state.replace(params=state.params.where(jnp.asarray(rows, bool), params))
 
     # ------------------------------------------------------------------ decisions
@@ -263,8 +260,8 @@ class SurrogatePolicy:
     def act(
         self, state: SurrogateState, obs: Observation, key: jax.Array
     ) -> tuple[SurrogateState, Action]:
-        keys = jax.vmap(lambda r, t: jax.random.fold_in(jax.random.fold_in(key, r), t))(
-            state.row_id, jnp.asarray(obs.leg_step, jnp.int32)
+        keys = row_keys.fold_rows(
+            row_keys.per_row(key, state.fresh.shape[0]), jnp.asarray(obs.leg_step, jnp.int32)
         )
         new, kind, chunks = jax.vmap(self._decide)(state, obs, keys)
         return new, Action(kind=kind, chunks=chunks)

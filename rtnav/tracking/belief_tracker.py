@@ -9,9 +9,9 @@ Per Return decision and row (TrackerState.belief holds the belief, rtnav.trackin
    seen from the robot pose that hypothesis predicts, with a few yaw offsets
    (BeliefConfig.yaw_offsets_deg): W x S_t registrations in one batched multi-seed ICP call.
 3. Recovery, only when some row has gone `recovery_after` decisions without a good
-   registration near its mode: the same window with every yaw seed plus the prior, for at most
-   ceil(B x recovery_fraction) such rows (oldest attempt first), in a second fixed-shape call
-   skipped entirely when no row needs it.
+   registration near its mode: the same window with every yaw seed plus the prior, for every
+   such row, in fixed-shape calls of ceil(B x recovery_fraction) rows (as many as needed,
+   none when no row needs it: rtnav.tracking.row_rounds).
 4. Reliability: the paper schema's decision features of the predicted mode pair
    (rtnav.tracking.belief_features) scored by the calibrated model; r_pose sets the likelihood
    temperature, so weak evidence moves the belief less.
@@ -48,7 +48,13 @@ from rtnav.reliability.guard import (
     ReliabilityModel,
 )
 from rtnav.tracking import belief as route_belief
-from rtnav.tracking import belief_features, belief_readout, edge_refinement, feature_windows
+from rtnav.tracking import (
+    belief_features,
+    belief_readout,
+    edge_refinement,
+    feature_windows,
+    row_rounds,
+)
 from rtnav.tracking import candidates as cand
 from rtnav.tracking.estimate import RouteEstimate, TrackOutcome, geometry
 from rtnav.tracking.tracker import check_scan
@@ -72,15 +78,13 @@ def recovery_rows(batch: int, fraction: float) -> int:
 
 def _register_recovery(state, memory, index, prior, scan, scan_mask, described, recovering,
                        config: TrackerConfig):  # fmt: skip
-    """Window index [B, W] with every yaw seed + prior [B, W, 3] for up to R recovering rows.
-    Returns (Candidates [B, W], empty on rows not registered; in_call [B] bool)."""
+    """Window index [B, W] with every yaw seed + prior [B, W, 3] for every recovering row, R
+    rows per call (row_rounds). Returns (Candidates [B, W], empty on rows not registered;
+    in_call [B] bool)."""
     b, w = index.shape
     r = recovery_rows(b, config.belief.recovery_fraction)
 
-    def run(_):
-        priority = jnp.where(recovering, state.recovery_age + 1, 0)
-        _, rows = jax.lax.top_k(priority, r)
-        sel = recovering[rows]
+    def call(rows, sel):
         sub = jax.tree.map(lambda a: a[rows], memory)
         got = cand.register(
             scan[rows], scan_mask[rows], jax.tree.map(lambda a: a[rows], described), sub,
@@ -89,10 +93,8 @@ def _register_recovery(state, memory, index, prior, scan, scan_mask, described, 
         )  # fmt: skip
         return cand.scatter_rows(got, rows, sel, b)
 
-    def skip(_):
-        return cand.empty(b, w), jnp.zeros((b,), bool)
-
-    return jax.lax.cond(jnp.any(recovering), run, skip, None)
+    priority = jnp.where(recovering, state.recovery_age + 1, 0)
+    return row_rounds.serve_rows(recovering, priority, r, call, cand.empty(b, w))
 
 
 def scan_odometry(

@@ -392,11 +392,11 @@ def test_batched_act_equals_rowwise_act(policy, act):
         pose = jnp.asarray(rng.normal([3.0, 0.0, 0.0], 0.5, (B, 3)), jnp.float32)
         phase = jnp.asarray(rng.integers(0, 2, B) * RETURN, jnp.int32)
         obs = make_obs(path, pose, phase, jnp.full((B,), 10 * t, jnp.int32))
-        k = jax.random.fold_in(key, t)
+        k = jax.random.split(jax.random.fold_in(key, t), B)  # one key per row
         new, a = act(state, obs, k)
         for r in range(B):
             one = jax.tree_util.tree_map(lambda x, r=r: x[r : r + 1], (state, obs))
-            new_r, a_r = act(one[0], one[1], k)
+            new_r, a_r = act(one[0], one[1], k[r : r + 1])
             assert (int(a_r.kind[0]), int(a_r.chunks[0])) == (int(a.kind[r]), int(a.chunks[r]))
             for x, y in zip(
                 jax.tree_util.tree_leaves(new_r), jax.tree_util.tree_leaves(new), strict=True

@@ -9,7 +9,7 @@ For the runner (host loop), one call per decision on the sub-batch of rows that 
         hints,          # list of b (str or None): the formatted route hint shown this step
         images,         # None, uint8 [b, H, F, W, 3], or a list of b per-row frame entries
         row_ids=rows,   # [b] int: each row's index in the run's batch (stable across calls)
-        key=key,        # optional PRNG key of the decision (sent only to rtnav serve-policy)
+        key=keys,       # optional per-row PRNG keys of the decision (sent only to serve-policy)
     )
 
 Returns four [b] numpy arrays: kind int32 and chunks int32 (NaVILA vocabulary of
@@ -51,6 +51,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from rtnav.envs import row_keys
 from rtnav.policies.actions import STOP
 from rtnav.policies.policy import PHASE_NAMES, Observation
 from rtnav.policies.remote.images import pad_history, row_frames
@@ -150,15 +151,21 @@ class RemoteDecisions(NamedTuple):
     detail: list
 
 
-def _key_data(key) -> np.ndarray | None:
-    """uint32 [2] data of a PRNG key (raw or typed), or None."""
+def _key_data(key, rows: np.ndarray) -> np.ndarray | None:
+    """uint32 [B, 2] data of each row's PRNG key, or None. key: per-row keys ([B, 2] raw or [B]
+    typed), or one key, folded with each row's id (so rows never share a key)."""
     if key is None:
         return None
     if jnp.issubdtype(jnp.asarray(key).dtype, jax.dtypes.prng_key):
         key = jax.random.key_data(key)
     data = np.asarray(key)
-    if data.shape != (2,) or data.dtype != np.uint32:
-        raise ValueError(f"key must be one PRNG key (uint32 [2]), got {data.dtype} {data.shape}")
+    if data.dtype != np.uint32 or data.shape not in ((2,), (len(rows), 2)):
+        raise ValueError(
+            f"key must be one PRNG key (uint32 [2]) or one per row (uint32 [{len(rows)}, 2]), "
+            f"got {data.dtype} {data.shape}"
+        )
+    if data.shape == (2,):
+        data = np.asarray(row_keys.fold_rows(jnp.broadcast_to(data, (len(rows), 2)), rows))
     return data
 
 
@@ -251,7 +258,8 @@ class RemotePolicy:
         key: jax.Array | np.ndarray | None = None,
     ) -> RemoteDecisions:
         """act_host with per-row text, attempts, answering server and detail. `key` (the
-        runner's decision key) goes only to servers serving rtnav policies (serve-policy)."""
+        runner's per-row decision keys, or one key folded with each row id) goes only to
+        servers serving rtnav policies (serve-policy), each row its own."""
         if isinstance(instructions, str) or not isinstance(instructions, Sequence):
             raise ValueError("instructions must be a list of str, one per row")
         b = len(instructions)
@@ -269,7 +277,7 @@ class RemotePolicy:
         rows = np.arange(b) if row_ids is None else np.asarray(row_ids).reshape(-1)
         if rows.shape[0] != b or len(set(rows.tolist())) != b:
             raise ValueError(f"row_ids must be {b} distinct ints")
-        key_data = _key_data(key)
+        key_data = _key_data(key, rows)
         frames = row_frames(images, b)
         if self.config.pad_history:
             frames = [pad_history(f, self.config.prompt.n_frames) for f in frames]
@@ -279,7 +287,8 @@ class RemotePolicy:
         jobs = []
         for i in range(b):
             r = int(rows[i])
-            request = self._request(obs, i, r, instructions[i], hints[i], frames[i], key_data)
+            k = None if key_data is None else key_data[i]
+            request = self._request(obs, i, r, instructions[i], hints[i], frames[i], k)
             jobs.append(Job(r, request))
         results = self.pool.run(jobs)
 

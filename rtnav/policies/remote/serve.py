@@ -11,10 +11,11 @@ state), each OBSERVATION is one decision. Observations of concurrent sessions ar
 (vla-eval's predict_batch, up to `max_batch_size`, padded to powers of two so a jitted policy
 compiles a few shapes only) and answered with {"kind", "chunks", "text"}.
 
-Randomness: a client that sends `rtnav_key` (uint32 key data, as RemotePolicy does with the
-runner's key) gets decisions drawn from it (rows of one key are batched together, so results
-do not depend on batching); without it the server draws from `seed` and a per-batch counter.
-A new leg's state is drawn from the same key folded with RESET_SALT.
+Randomness: a client that sends `rtnav_key` (one row's uint32 key data, as RemotePolicy does
+with the runner's per-row keys) gets that row's decisions drawn from it; the rows of a batch are
+decided in one call with one key each (the Policy protocol's per-row keys), so results do not
+depend on batching. Without it the server draws from `seed`, a per-batch counter and the row
+id. A new leg's state is drawn from the row's key folded with RESET_SALT.
 
 vla-eval's server accepts incoming messages of any size (its choice, for image payloads):
 bind it to loopback or a trusted network (the CLI's default host is 127.0.0.1).
@@ -116,25 +117,25 @@ class PolicyModelServer(PredictModelServer):
 
     # ------------------------------------------------------------------ inference
 
-    def _key(self, obs: dict) -> jax.Array:
+    def _key(self, obs: dict, row: _Row) -> jax.Array:
+        """The session's decision key: the client's (`rtnav_key`, one row's key), else one
+        drawn from `seed`, the batch counter and the row id."""
         data = obs.get(KEY_FIELD)
         if data is None:
-            return jax.random.fold_in(jax.random.PRNGKey(self.seed), self._batches)
+            base = jax.random.fold_in(jax.random.PRNGKey(self.seed), self._batches)
+            return jax.random.fold_in(base, row.row_id)
         data = np.asarray(data)
         if data.dtype != np.uint32 or data.shape != (2,):
             raise ValueError(f"'{KEY_FIELD}' must be uint32 [2], got {data.dtype} {data.shape}")
         return jnp.asarray(data)
 
-    def _fresh_state(self, row_id: int, key: jax.Array):
-        key = jax.random.fold_in(key, RESET_SALT)
-        state = self._init(1, key)
-        if hasattr(state, "row_id"):  # the surrogate's random-stream id: the client's row
-            state = state.replace(row_id=jnp.full((1,), row_id, jnp.int32))
-            state = self._reset(state, jnp.ones((1,), bool), key)
-        return jax.device_get(state)
+    def _fresh_state(self, key: jax.Array):
+        """A new leg's batch-1 state, drawn from the row's key folded with RESET_SALT."""
+        keys = jax.random.fold_in(key, RESET_SALT)[None]
+        return jax.device_get(self._init(1, keys))
 
     def predict_batch(self, obs_batch: list[dict], ctx_batch: list) -> list[dict]:
-        """One decision per session; sessions sharing a key are decided in one call."""
+        """One decision per session, all of them in one call, each row with its own key."""
         with self._lock:
             self._batches += 1
             rows, observations, keys = [], [], []
@@ -143,24 +144,14 @@ class PolicyModelServer(PredictModelServer):
                 if row is None:
                     raise ValueError("OBSERVATION before EPISODE_START")
                 observations.append(observation_row(obs.get(OBSERVATION_PARAM)))
-                keys.append(self._key(obs))
+                keys.append(self._key(obs, row))
                 rows.append(row)
-            groups: dict[bytes, list[int]] = {}
-            for i, key in enumerate(keys):
-                groups.setdefault(np.asarray(key).tobytes(), []).append(i)
-            out: list[dict] = [{} for _ in rows]
-            for members in groups.values():
-                replies = self._decide(
-                    [rows[i] for i in members], [observations[i] for i in members], keys[members[0]]
-                )
-                for i, reply in zip(members, replies, strict=True):
-                    out[i] = reply
-            return out
+            return self._decide(rows, observations, keys)
 
-    def _decide(self, rows: list[_Row], observations: list[Observation], key) -> list[dict]:
-        for row in rows:
+    def _decide(self, rows: list[_Row], observations: list[Observation], keys) -> list[dict]:
+        for row, key in zip(rows, keys, strict=True):
             if row.state is None:
-                row.state = self._fresh_state(row.row_id, key)
+                row.state = self._fresh_state(key)
         n = len(rows)
         order = [*range(n), *[n - 1] * (_bucket(n, self.max_batch_size) - n)]
 
@@ -169,7 +160,8 @@ class PolicyModelServer(PredictModelServer):
 
         state = jax.tree.map(stack, *[r.state for r in rows])
         obs = jax.tree.map(stack, *observations)
-        new_state, action = self._act(state, obs, key)
+        row_keys = jnp.stack([keys[i] for i in order])
+        new_state, action = self._act(state, obs, row_keys)
         new_state, kind, chunks = jax.device_get((new_state, action.kind, action.chunks))
         kind, chunks = np.asarray(kind)[:n], np.asarray(chunks)[:n]
         check_actions(kind, chunks)
