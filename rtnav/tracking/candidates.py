@@ -20,6 +20,7 @@ from flax import struct
 from rtnav.kernels import icp, pose2d
 from rtnav.memory import route_memory
 from rtnav.memory.route_memory import RouteMemory
+from rtnav.tracking import row_rounds
 from rtnav.tracking.tracker_config import TrackerConfig
 from rtnav.tracking.tracker_features import CANDIDATE_NAMES, ScanDescription, candidate_block
 
@@ -227,20 +228,18 @@ def scatter_rows(got: Candidates, rows: jax.Array, sel: jax.Array, b: int):
 
 
 def register_recovery(state, memory, robot, scan, scan_mask, described, recovering, config):
-    """Wide registration of up to R = config.recovery_rows(B) rows of recovering [B] bool
-    (longest since their last one first): the recovery window with `recovery_seeds`.
+    """Wide registration of every row of recovering [B] bool, in rounds of
+    R = config.recovery_rows(B) rows (rtnav.tracking.row_rounds; longest since their last one
+    first), so no row waits on the others: the recovery window with `recovery_seeds`.
 
     state: TrackerState; robot [B, 3] believed poses; scan, scan_mask, described: the rows'
     scan. Returns (Candidates [B, C_r], empty on rows not registered; in_call [B] bool).
-    Skipped entirely (lax.cond) when no row recovers.
+    No round runs when no row recovers.
     """
     b = scan.shape[0]
     r, c = config.recovery_rows(b), config.recovery_window
 
-    def run(_):
-        priority = jnp.where(recovering, state.recovery_age + 1, 0)
-        _, rows = jax.lax.top_k(priority, r)
-        sel = recovering[rows]
+    def call(rows, sel):
         sub = jax.tree.map(lambda a: a[rows], memory)
         idx = recovery_index(state.current[rows], config)
         prior = priors(sub, idx, robot[rows])
@@ -251,10 +250,8 @@ def register_recovery(state, memory, robot, scan, scan_mask, described, recoveri
         )  # fmt: skip
         return scatter_rows(got, rows, sel, b)
 
-    def skip(_):
-        return empty(b, c), jnp.zeros((b,), bool)
-
-    return jax.lax.cond(jnp.any(recovering), run, skip, None)
+    priority = jnp.where(recovering, state.recovery_age + 1, 0)
+    return row_rounds.serve_rows(recovering, priority, r, call, empty(b, c))
 
 
 def pick(use: jax.Array, a: Candidates, b: Candidates) -> Candidates:
