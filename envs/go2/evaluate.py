@@ -3,7 +3,10 @@
 Each command is held by `batch` rows for `seconds`; the error is the mean over rows and over
 control steps after `settle` seconds (start-up transient left out) of |v_xy - cmd_xy| (m/s,
 trunk frame) and |w_z - cmd_wz| (rad/s). A row that falls stops counting from then on.
-The walker is a learned policy (Go2Policy) or the trot controller (a gait.GaitConfig).
+The walker is a learned policy (Go2Policy) or the trot controller (a gait.GaitConfig). The
+physics is MJX (`physics="mjx"`, the training task `joystick.Go2Joystick`) or MuJoCo C
+(`"mujoco"`, `mujoco_task.Go2JoystickMuJoCo`: the same MJCF, observation and commands with the
+host's MuJoCo stepping), so the two simulators' figures come from one code path (sim-to-sim).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from rtnav.envs.go2.joystick import Go2Joystick, JoystickConfig, NoiseConfig
 from rtnav.envs.go2.policy_io import Go2Policy
 
 NAVILA_NAMES = ("forward", "turn_left", "turn_right", "stop")
+PHYSICS = ("mjx", "mujoco")
 
 Walker = Go2Policy | gait.GaitConfig
 
@@ -54,19 +58,35 @@ def quiet_config(base: JoystickConfig | None = None) -> JoystickConfig:
     return dataclasses.replace(base, noise=NoiseConfig(level=0.0), init_xy=0.0, init_vel=0.0)
 
 
+def make_env(config: JoystickConfig, physics: str = "mjx", threads: int | None = None):
+    """The joystick task on `physics`: "mjx" (Go2Joystick) or "mujoco" (Go2JoystickMuJoCo
+    on `threads` host threads, default all cores)."""
+    if physics == "mjx":
+        return Go2Joystick(config)
+    if physics == "mujoco":
+        from rtnav.envs.go2.mujoco_task import Go2JoystickMuJoCo
+
+        return Go2JoystickMuJoCo(config, threads=threads)
+    raise ValueError(f"physics must be one of {PHYSICS}, not {physics!r}")
+
+
 def hold_commands(
     policy: Walker,
     commands: np.ndarray,
     steps: int,
     seed: int = 0,
     config: JoystickConfig | None = None,
+    physics: str = "mjx",
 ) -> dict[str, np.ndarray]:
-    """Roll out one row per command, each held for `steps` control steps.
+    """Roll out one row per command, each held for `steps` control steps, on `physics`
+    ("mjx" or "mujoco", see make_env).
 
     commands: [B, 3] (vx m/s, vy m/s, wz rad/s). Returns per-step arrays [steps, B, ...]:
     lin_vel [.., 3] trunk frame, ang_vel [.., 3], xy [.., 2] world, yaw [..], fallen [..] bool.
     """
-    env = Go2Joystick(quiet_config(config))
+    if physics != "mjx" and isinstance(policy, gait.GaitConfig):
+        raise ValueError("the trot controller reads MJX's simulation time: physics must be mjx")
+    env = make_env(quiet_config(config), physics)
     act = actor(policy, env)
     cmd = jnp.asarray(commands, jnp.float32)
     b = cmd.shape[0]
@@ -116,15 +136,21 @@ def tracking_errors(trace: dict[str, np.ndarray], commands: np.ndarray, skip: in
 
 
 def navila_tracking(
-    policy: Walker, batch: int = 8, seconds: float = 4.0, settle: float = 1.0, seed: int = 0
+    policy: Walker,
+    batch: int = 8,
+    seconds: float = 4.0,
+    settle: float = 1.0,
+    seed: int = 0,
+    physics: str = "mjx",
 ) -> dict:
-    """Tracking error and falls at NaVILA's four commands (forward, turns, stop)."""
+    """Tracking error and falls at NaVILA's four commands (forward, turns, stop), `batch`
+    rows each, on `physics` ("mjx" or "mujoco")."""
     table = np.asarray(NAVILA_COMMANDS, np.float32)
     commands = np.repeat(table, batch, axis=0)
     dt = walker_ctrl_dt(policy)
     steps = int(round(seconds / dt))
     skip = int(round(settle / dt))
-    trace = hold_commands(policy, commands, steps, seed)
+    trace = hold_commands(policy, commands, steps, seed, physics=physics)
     err = tracking_errors(trace, commands, skip)
     per = {}
     for i, name in enumerate(NAVILA_NAMES):
@@ -141,6 +167,7 @@ def navila_tracking(
         }
     every = [per[n] for n in NAVILA_NAMES]
     return {
+        "physics": physics,
         "batch": batch,
         "seconds": seconds,
         "settle_s": settle,
@@ -153,3 +180,37 @@ def navila_tracking(
         "navila_targets": {"lin_error_mps": 0.066, "ang_error_radps": 0.113},
         "turn_rate_radps": math.pi / 6,
     }
+
+
+def chunk_motion(
+    poses: np.ndarray, schedule: np.ndarray, fall_chunk: np.ndarray, chunk: float = 0.5
+) -> dict:
+    """Mean motion per commanded chunk, by command: poses [T + 1, B, 3] (x, y, yaw at the
+    start and after each chunk), schedule [T, B, 3], fall_chunk [B] (-1: never fell; chunks
+    from the fall on are left out). Forward / lateral metres in the chunk's starting frame,
+    yaw change in radians, beside the command times the chunk; chunks whose command is not
+    one of NaVILA's four are not counted."""
+    table = np.asarray(NAVILA_COMMANDS, np.float32)
+    t = schedule.shape[0]
+    begin, end = poses[:-1], poses[1:]
+    d = end[..., :2] - begin[..., :2]
+    cy, sy = np.cos(begin[..., 2]), np.sin(begin[..., 2])
+    fwd = cy * d[..., 0] + sy * d[..., 1]
+    lat = -sy * d[..., 0] + cy * d[..., 1]
+    dyaw = np.angle(np.exp(1j * (end[..., 2] - begin[..., 2])))
+    index = np.arange(t)[:, None]
+    alive = (fall_chunk[None, :] < 0) | (index < fall_chunk[None, :])
+    out = {}
+    for i, name in enumerate(NAVILA_NAMES):
+        sel = np.all(schedule == table[i], axis=-1) & alive
+        n = int(sel.sum())
+        out[name] = {
+            "chunks": n,
+            "commanded_forward_m": float(table[i, 0] * chunk),
+            "commanded_yaw_rad": float(table[i, 2] * chunk),
+            "forward_m": float(fwd[sel].mean()) if n else None,
+            "lateral_m": float(lat[sel].mean()) if n else None,
+            "yaw_rad": float(dyaw[sel].mean()) if n else None,
+            "yaw_std_rad": float(dyaw[sel].std()) if n else None,
+        }
+    return out

@@ -41,10 +41,13 @@ for two cores and about two hours). Either route's policy runs in the MJX body."
 
 CALIBRATE_HELP = """Fit the kinematic body's lag, gain and offset noise to the Go2's velocity
 response under random NaVILA command sequences (flat floor, the trained policy); writes the
-fit, the measurement summary and the KinematicConfig line as JSON."""
+fit, the measurement summary and the KinematicConfig line as JSON. --write-defaults also
+rewrites envs/bodies/kinematic_calibration.json, the file KinematicConfig's lag and noise
+defaults come from (the learned policy only; a fit with warnings is refused)."""
 
 EVAL_HELP = """Velocity tracking of a policy on flat ground at NaVILA's commands (forward
-0.5 m/s, turns +-pi/6 rad/s, stop): mean linear / angular error and falls, as JSON."""
+0.5 m/s, turns +-pi/6 rad/s, stop): mean linear / angular error and falls, as JSON. --physics
+mujoco runs the same task on MuJoCo C (the sim-to-sim check)."""
 
 
 def _one_line(text: str) -> str:
@@ -207,9 +210,13 @@ def eval_command(
     seconds: float = typer.Option(4.0, help="seconds each command is held"),
     settle: float = typer.Option(1.0, help="seconds left out of the error at the start"),
     seed: int = typer.Option(0),
+    physics: str = typer.Option("mjx", help="mjx (the MJX task) or mujoco (MuJoCo C)"),
     out: Path = typer.Option(None, help="write the JSON here (default: stdout)"),
 ) -> None:
     from rtnav.envs.go2 import evaluate, policy_io
+
+    if physics not in evaluate.PHYSICS:
+        fail(f"--physics must be one of {', '.join(evaluate.PHYSICS)}, not {physics!r}")
 
     folder = policy or policy_io.bundled_policy_dir()
     try:
@@ -219,7 +226,7 @@ def eval_command(
     if batch < 1 or seconds <= settle or settle < 0:
         fail("need batch >= 1 and seconds > settle >= 0")
     result = evaluate.navila_tracking(
-        loaded, batch=batch, seconds=seconds, settle=settle, seed=seed
+        loaded, batch=batch, seconds=seconds, settle=settle, seed=seed, physics=physics
     )
     text = json.dumps(result, indent=2) + "\n"
     if out is None:
@@ -242,11 +249,18 @@ def calibrate_command(
         help="policy (the learned policy: an error without one) or gait (the hand-built trot "
         "controller, a stand-in, only when named)",
     ),
+    write_defaults: bool = typer.Option(
+        False,
+        help="also write the fit to envs/bodies/kinematic_calibration.json, the source of the "
+        "kinematic body's lag / gain_noise / lin_noise / yaw_noise defaults",
+    ),
 ) -> None:
     from rtnav.envs.go2 import calibrate, gait, policy_io
 
     if controller not in ("policy", "gait"):
         fail(f"--controller must be policy or gait, not {controller!r}")
+    if write_defaults and controller != "policy":
+        fail("--write-defaults fits the kinematic body to the learned policy: drop --controller")
     folder = policy or policy_io.bundled_policy_dir()
     if controller == "gait":
         loaded = gait.GaitConfig()
@@ -259,10 +273,42 @@ def calibrate_command(
     if rows < 1 or chunks < 2:
         fail("need rows >= 1 and chunks >= 2")
     result = calibrate.calibrate(loaded, rows=rows, chunks=chunks, seed=seed)
+    if write_defaults and result["warnings"]:
+        fail("not writing the kinematic defaults: " + "; ".join(result["warnings"]))
     text = json.dumps(result, indent=2) + "\n"
-    if out is None:
+    if out is None and not write_defaults:
         typer.echo(text)
-    else:
+    elif out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(text)
         _say(f"wrote {out}: {result['kinematic_config_line']}")
+    if write_defaults:
+        from rtnav.envs.bodies import kinematic_calibration as kc
+
+        command = f"rtnav locomotion calibrate --rows {rows} --chunks {chunks} --seed {seed}"
+        command += (f" --policy {policy}" if policy else "") + " --write-defaults"
+        where = "the bundled policy (envs/go2/policy)" if policy is None else str(policy)
+        record = kc.record_of(result, command, where, _environment())
+        path = kc.write(record)
+        _say(f"wrote {path}: {result['kinematic_config_line']}")
+
+
+def _environment() -> dict:
+    """Device and package versions of this run (recorded beside a fit)."""
+    import platform
+    from importlib import metadata
+
+    import jax
+
+    versions = {}
+    for name in ("jax", "mujoco", "mujoco-mjx", "brax", "flax", "numpy"):
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return {
+        "backend": jax.default_backend(),
+        "device_kind": jax.devices()[0].device_kind,
+        "platform": platform.platform(),
+        "versions": versions,
+    }
