@@ -129,13 +129,13 @@ class _Session:
 
     async def reply(self, seq: int, also_errors: tuple[int, ...] = ()):
         """The next message answering `seq` (stale ones are skipped)."""
-        import websockets
+        from websockets.exceptions import ConnectionClosed
 
         m = self.messages
         while True:
             try:
                 data = await self.ws.recv()
-            except websockets.exceptions.ConnectionClosed as err:
+            except ConnectionClosed as err:
                 if err.sent is not None and err.sent.code == 1009:  # we refused a big message
                     raise _Unusable(RemoteReason.REPLY_OVERSIZED, str(err)) from None
                 raise ServerFault(RemoteReason.DISCONNECTED, f"connection closed: {err}") from None
@@ -204,8 +204,8 @@ class VlaEvalTransport:
     # ------------------------------------------------------------------ requests
 
     async def _open(self, endpoint: str) -> _Session:
-        import websockets
         from websockets.asyncio.client import connect
+        from websockets.exceptions import InvalidHandshake
 
         m = self.messages
         try:
@@ -219,7 +219,7 @@ class VlaEvalTransport:
             )
         except TimeoutError as err:  # connected (or not) but no handshake within open_timeout
             raise ServerFault(RemoteReason.TIMEOUT, f"{endpoint}: opening: {err}") from None
-        except (OSError, websockets.exceptions.InvalidHandshake) as err:
+        except (OSError, InvalidHandshake) as err:
             raise ServerFault(RemoteReason.UNREACHABLE, f"{endpoint}: {err}") from None
         session = _Session(ws, m)
         try:
@@ -261,9 +261,9 @@ class VlaEvalTransport:
             return RemoteReply(problem=err.problem, detail=str(err))
         except BaseException as err:  # faults, timeouts (cancellation): the session is spent
             self._drop(key)
-            import websockets
+            from websockets.exceptions import WebSocketException
 
-            if isinstance(err, OSError | websockets.exceptions.WebSocketException):
+            if isinstance(err, OSError | WebSocketException):
                 raise ServerFault(RemoteReason.DISCONNECTED, f"{endpoint}: {err}") from None
             raise
 
