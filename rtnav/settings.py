@@ -27,7 +27,7 @@ from pathlib import Path
 from rtnav.envs.bodies.go2_body import Go2Config
 from rtnav.envs.bodies.kinematic import KinematicConfig
 from rtnav.envs.lidar import LidarConfig
-from rtnav.evaluation.configurations import PAPER_TABLE
+from rtnav.evaluation.configurations import PAPER_TABLE, PRESETS, apply_preset
 from rtnav.evaluation.runner_config import RunnerConfig
 from rtnav.interfaces.decision import InterfacesConfig
 from rtnav.memory.route_memory import MemoryConfig
@@ -68,6 +68,11 @@ class EvalSettings:
     episodes: int = 16
     seed: int = 0
     configurations: tuple[str, ...] = PAPER_TABLE
+    # Rule preset of the paper's rows (rtnav.evaluation.configurations.PRESETS): "paper" (their
+    # default: the paper's text rule by rule) or "ours" (the project's own rules, each a
+    # departure listed in docs/method.md); "ours" renames each paper row NAME to
+    # NAME:rules=ours so results say what ran. A row's own `:rules=` override wins.
+    rules: str = "paper"
     policy: str = "surrogate"
     # "selected": the paper-style cohort (rtnav.evaluation.cohort: the easiest `episodes` of
     # episodes x 264/50 candidate routes); "all": the unselected procedural pool.
@@ -107,6 +112,12 @@ class EvalSettings:
             raise ValueError(f"unknown cohort {self.cohort!r}; choose from {', '.join(COHORTS)}")
         if self.episodes < 1:
             raise ValueError(f"episodes must be >= 1, got {self.episodes}")
+        if self.rules not in PRESETS:
+            raise ValueError(f"unknown rules {self.rules!r}; choose from {', '.join(PRESETS)}")
+        # Frozen: the preset is resolved into the row names once, here (idempotent).
+        object.__setattr__(
+            self, "configurations", apply_preset(tuple(self.configurations), self.rules)
+        )
 
     def to_dict(self) -> dict:
         return _plain(dataclasses.asdict(self))

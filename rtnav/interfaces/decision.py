@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
@@ -23,6 +24,10 @@ from rtnav.interfaces import hint as route_hint
 from rtnav.interfaces import stuck_recovery
 from rtnav.interfaces import verifier as terminal_verifier
 from rtnav.policies.policy import Action
+from rtnav.tracking.tracker_config import TRACKER_RULES, TrackerRules
+
+VERIFIER_RULES = ("support_accepts", "defer_scan", "veto_defers", "drive_route")
+"""The project's own verifier rules a row may switch on (False: the paper's; RowConfig)."""
 
 
 @dataclass(frozen=True)
@@ -64,11 +69,20 @@ class RowConfig:
     streak_anchor: jnp.ndarray  # bool: the verifier's anchor streak reads the anchor distance
     stuck_commanded: jnp.ndarray  # bool: stuck detection on commanded, not measured, motion
     defer_accepts: jnp.ndarray  # bool: the defect's ablation (verifier, exhausted_accepts)
+    tracker_rules: TrackerRules  # the project's tracker rules per row (paper: all False)
+    support_accepts: jnp.ndarray  # bool, ours: home support accepts a low-confidence STOP
+    defer_scan: jnp.ndarray  # bool, ours: the defer action is a scan turn (DEFER_SCAN)
+    veto_defers: jnp.ndarray  # bool, ours: a guard-refused veto defers (paper: STOP stands)
+    drive_route: jnp.ndarray  # bool, ours: veto drives follow the route (DRIVE_ROUTE)
+
+    def tracker_head(self, n: int) -> TrackerRules:
+        """The tracker rules of the first n rows (the online rows of a batch)."""
+        return jax.tree.map(lambda x: x[:n], self.tracker_rules)
 
     @classmethod
     def from_arrays(cls, arrays: dict) -> RowConfig:
         """From configurations.row_arrays (arrays without "belief": no belief rows; without
-        "turn_margin_deg": the paper's arbiter)."""
+        "turn_margin_deg": the paper's arbiter; a missing rule field: the paper's rule)."""
         off = np.zeros(np.shape(arrays["estimate"]), bool)
         belief = arrays.get("belief", off)
         margin = arrays.get("turn_margin_deg", np.zeros(np.shape(arrays["estimate"])))
@@ -87,6 +101,10 @@ class RowConfig:
             streak_anchor=jnp.asarray(arrays.get("streak_anchor", off), bool),
             stuck_commanded=jnp.asarray(arrays.get("stuck_commanded", off), bool),
             defer_accepts=jnp.asarray(arrays.get("defer_accepts", off), bool),
+            tracker_rules=TrackerRules(
+                **{f: jnp.asarray(arrays.get(f, off), bool) for f in TRACKER_RULES}
+            ),
+            **{f: jnp.asarray(arrays.get(f, off), bool) for f in VERIFIER_RULES},
         )
 
 
@@ -197,6 +215,11 @@ def after_policy(
         enabled=rc.stuck_recovery & in_return,
         config=config.stuck_recovery,
     )
+    vc = config.verifier
+    vc = vc.replace(
+        defer_mode=jnp.where(rc.defer_scan, terminal_verifier.DEFER_SCAN, vc.defer_mode),
+        drive_toward=jnp.where(rc.drive_route, terminal_verifier.DRIVE_ROUTE, vc.drive_toward),
+    )
     ver, ver_state = terminal_verifier.verify(
         states.verifier,
         stuck.kind,
@@ -212,8 +235,10 @@ def after_policy(
         guard_ok=est.guard.force_stop & est.guard.stop_veto,
         enabled=rc.verifier & in_return,
         route_bearing=est.bearing,
-        config=config.verifier,
+        config=vc,
         exhausted_accepts=rc.defer_accepts,
+        support_accepts=rc.support_accepts,
+        veto_defers=rc.veto_defers,
     )
     outcome = Outcome(
         kind=ver.kind,

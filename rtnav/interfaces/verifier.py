@@ -4,22 +4,28 @@ One `verify` call per Return query and row. Evidence of this query first updates
   confirm: grows while high-confidence (confidence >= high_confidence) and the estimated
            home distance <= radius; resets otherwise;
   streak:  grows while the target anchor's own distance from the start <= anchor_radius and the
-           estimated distance to that anchor <= radius; resets otherwise.
+           robot's distance (the call site passes the home distance) <= radius; resets
+           otherwise.
 "Home support" = confirm >= confirm_needed or streak >= streak_needed.
 
 If the VLA requests STOP:
-  ACCEPT (STOP executed) when high-confidence with home distance <= radius, or home support;
+  ACCEPT (STOP executed) when high-confidence with home distance <= radius (ours,
+       `support_accepts` rows: also on home support at a low-confidence query);
   VETO when high-confidence with home distance > radius: the STOP is not executed and the row
-       drives towards home for `veto_drive_queries` queries (this one included): along the
-       remembered route (the target anchor) by default, or on the straight line (DRIVE_LINE);
-  DEFER otherwise (weak evidence; also when the guard refuses a veto: VER_VETO_GUARD_BLOCKED):
-       the STOP is NOT executed. The row runs the configured defer action instead (an in-place
-       scan turn, or a slow approach towards the estimated home) and the verifier re-decides
-       at the next query. A deferred STOP is never accepted: after `max_defers` consecutive
-       deferred requests a request that is still weak is held (VER_DEFER_HELD, the defer
-       action again), so such a row ends only when the evidence turns (accept, veto, force) or
-       its budget runs out, a failure. `exhausted_accepts` rows instead accept it
-       (VER_DEFER_EXHAUSTED): the original system's defect, kept as an ablation. The count
+       drives towards the estimated home for `veto_drive_queries` queries (this one
+       included): on the straight line (DRIVE_LINE, the paper's), or along the remembered
+       route to the target anchor (DRIVE_ROUTE, ours: `drive_route` rows or drive_toward);
+       a veto the guard refuses (VER_VETO_GUARD_STOP) leaves the request standing: the
+       STOP is executed (ours, `veto_defers` rows: it is deferred instead,
+       VER_VETO_GUARD_BLOCKED);
+  DEFER otherwise (weak evidence): the STOP is NOT executed. The row runs the defer action
+       (`defer_mode`: by default DEFER_WAIT, one chunk in place before the policy is asked
+       again; ours, `defer_scan` rows: DEFER_SCAN, an in-place scan turn) and the verifier
+       re-decides at the next query. A deferred STOP is never accepted: after `max_defers`
+       consecutive deferred requests a request that is still weak is held (VER_DEFER_HELD,
+       the defer action again), so such a row ends only when the evidence turns (accept,
+       veto, force) or its budget runs out, a failure. `exhausted_accepts` rows instead accept
+       it (VER_DEFER_EXHAUSTED): the original system's defect, kept as an ablation. The count
        resets when the VLA stops requesting STOP or a request is accepted or vetoed.
 If the VLA does not request STOP:
   FORCE (STOP executed) on home support and guard passed (VER_FORCE_GUARD_BLOCKED if refused);
@@ -32,18 +38,21 @@ from __future__ import annotations
 import jax.numpy as jnp
 from flax import struct
 
-from rtnav.policies.actions import LEFT, STOP, action_toward
+from rtnav.policies.actions import FORWARD, LEFT, STOP, action_toward
 from rtnav.reason_codes import Reason
 
 DEFER_SCAN = 0
-"""Defer action: turn in place (left, `defer_scan_chunks`) to give the tracker new views."""
+"""Defer action (ours): turn in place (left, `defer_scan_chunks`) to give the tracker new views."""
 DEFER_APPROACH = 1
-"""Defer action: one slow step towards the estimated home (forward 25 cm or a turn)."""
+"""Defer action (ours): one slow step towards the estimated home (forward 25 cm or a turn)."""
+DEFER_WAIT = 2
+"""Defer action (our reading of the paper's "navigation continues"): the STOP is not executed,
+the row stays in place for one chunk and the policy is asked again."""
 DRIVE_ROUTE = 0
 """Veto drives and defer approaches head for the route's target anchor (`route_bearing`): the
-way home the robot actually walked, around walls."""
+way home the robot actually walked, around walls (ours)."""
 DRIVE_LINE = 1
-"""They head straight for the estimated home (`home_bearing`), walls or not."""
+"""They head straight for the estimated home (`home_bearing`), walls or not (the paper's)."""
 
 
 @struct.dataclass
@@ -56,14 +65,16 @@ class VerifierConfig:
     confirm_needed: int = 3  # confirm counter that forces / supports a STOP
     streak_needed: int = 2  # anchor-close streak that forces / supports a STOP
     max_defers: int = 4  # consecutive deferred STOP requests before they are held (or accepted)
-    defer_mode: int = DEFER_SCAN  # DEFER_SCAN or DEFER_APPROACH
+    # Defer action of rows without the defer_scan rule: DEFER_WAIT (our reading of the paper),
+    # DEFER_SCAN or DEFER_APPROACH; defer_scan rows (ours) always scan.
+    defer_mode: int = DEFER_WAIT
     defer_scan_chunks: int = 3  # turn left 45 degree per deferred request (4 defers = 180 deg)
     veto_drive_queries: int = 3  # queries driven towards home after a veto (veto query included)
     veto_forward_chunks: int = 2  # forward chunks of a veto-drive step (50 cm)
-    # docs/method.md says "drive towards the estimated home"; in walled scenes the straight line
-    # mostly ends at a wall (full-Oracle rows then spent their budget there), so the default
-    # follows the remembered route home. DRIVE_LINE is the literal reading.
-    drive_toward: int = DRIVE_ROUTE
+    # Veto drives of rows without the drive_route rule: DRIVE_LINE, the paper's "drive towards
+    # the estimated home"; drive_route rows (ours) follow the remembered route home, because in
+    # walled scenes the straight line mostly ends at a wall.
+    drive_toward: int = DRIVE_LINE
     forward_deg: float = 15.0  # |home bearing| <= this drives forward, else turns towards it
 
     def __post_init__(self) -> None:
@@ -74,7 +85,7 @@ class VerifierConfig:
             "confirm_needed": (1, 10_000),
             "streak_needed": (1, 10_000),
             "max_defers": (0, 10_000),
-            "defer_mode": (DEFER_SCAN, DEFER_APPROACH),
+            "defer_mode": (DEFER_SCAN, DEFER_WAIT),
             "defer_scan_chunks": (1, 3),
             "veto_drive_queries": (1, 10_000),
             "veto_forward_chunks": (1, 3),
@@ -131,6 +142,8 @@ def verify(
     config: VerifierConfig = DEFAULT_VERIFIER,
     route_bearing: jnp.ndarray | None = None,
     exhausted_accepts: jnp.ndarray | bool = False,
+    support_accepts: jnp.ndarray | bool = False,
+    veto_defers: jnp.ndarray | bool = False,
 ) -> tuple[VerifierDecision, VerifierState]:
     """One Return query per row (jittable); rules in the module docstring.
 
@@ -140,8 +153,11 @@ def verify(
     that anchor's own distance from the start; guard_ok [B] (None: True); enabled [B] (None:
     True); route_bearing [B] rad: the route's target anchor, which veto drives and defer
     approaches head for under DRIVE_ROUTE (None: home_bearing); exhausted_accepts [B] or
-    scalar bool: accept a weak request after max_defers deferrals (the defect's ablation).
-    Non-finite estimates count as weak evidence. Returns (decision, new state).
+    scalar bool: accept a weak request after max_defers deferrals (the defect's ablation);
+    support_accepts, veto_defers [B] or scalar bool: the project's rules (module docstring;
+    False: the paper's). Defer and drive actions follow config.defer_mode / drive_toward,
+    which may be [B] arrays. Non-finite estimates count as weak evidence. Returns (decision,
+    new state).
     """
     vla_kind = jnp.asarray(vla_kind, jnp.int32)
     vla_chunks = jnp.asarray(vla_chunks, jnp.int32)
@@ -165,10 +181,13 @@ def verify(
     support = (confirm >= config.confirm_needed) | (streak >= config.streak_needed)
 
     stop_req = vla_kind == STOP
-    accept = stop_req & ((high & near_home) | support)
+    accept = stop_req & ((high & near_home) | (support & jnp.asarray(support_accepts, bool)))
     want_veto = stop_req & ~accept & high & far_home
     veto = want_veto & trusted
-    weak = stop_req & ~accept & ~veto
+    # Paper: a veto the guard does not authorise leaves the request standing (executed);
+    # veto_defers rows (ours) defer it, so an untrusted veto neither drives nor stops the row.
+    stands = want_veto & ~trusted & ~jnp.asarray(veto_defers, bool)
+    weak = stop_req & ~accept & ~veto & ~stands
     used_up = weak & (state.defers >= config.max_defers)
     exhausted = used_up & jnp.asarray(exhausted_accepts, bool)
     held = used_up & ~exhausted
@@ -183,6 +202,7 @@ def verify(
             ~on,
             accept,
             veto,
+            stands,
             exhausted,
             held,
             defer & want_veto,
@@ -195,6 +215,7 @@ def verify(
             R.VER_OFF,
             R.VER_ACCEPT,
             R.VER_VETO,
+            R.VER_VETO_GUARD_STOP,
             R.VER_DEFER_EXHAUSTED,
             R.VER_DEFER_HELD,
             R.VER_VETO_GUARD_BLOCKED,
@@ -216,13 +237,19 @@ def verify(
     )
     approach_kind, approach_chunks = action_toward(safe_bearing, config.forward_deg, 1)
     approach_chunks = jnp.minimum(approach_chunks, 1)
-    scan = jnp.asarray(config.defer_mode) == DEFER_SCAN
-    defer_kind = jnp.where(scan, LEFT, approach_kind)
+    mode = jnp.asarray(config.defer_mode)
+    scan = mode == DEFER_SCAN
+    wait = mode == DEFER_WAIT
+    # A wait is a non-STOP action of 0 chunks: nothing moves this chunk, the row decides again
+    # at the next one.
+    defer_kind = jnp.where(scan, LEFT, jnp.where(wait, FORWARD, approach_kind))
     defer_chunks = jnp.where(
-        scan, jnp.asarray(config.defer_scan_chunks, jnp.int32), approach_chunks
+        scan,
+        jnp.asarray(config.defer_scan_chunks, jnp.int32),
+        jnp.where(wait, 0, approach_chunks),
     )
 
-    stop = on & (accept | exhausted | force)
+    stop = on & (accept | stands | exhausted | force)
     drive = on & (veto | veto_drive)
     deferring = on & defer
     kind = jnp.where(

@@ -37,7 +37,11 @@ REASON_SHARES: tuple[tuple[str, str, tuple[Reason, ...]], ...] = (
     ),
     ("STOP deferred", "verifier_reason", (Reason.VER_DEFER,)),
     ("STOP vetoed", "verifier_reason", (Reason.VER_VETO,)),
-    ("veto guard blocked", "verifier_reason", (Reason.VER_VETO_GUARD_BLOCKED,)),
+    (
+        "veto guard blocked",
+        "verifier_reason",
+        (Reason.VER_VETO_GUARD_BLOCKED, Reason.VER_VETO_GUARD_STOP),
+    ),
     ("STOP forced", "verifier_reason", (Reason.VER_FORCE,)),
     ("forced stop guard blocked", "verifier_reason", (Reason.VER_FORCE_GUARD_BLOCKED,)),
     ("STOP accepted", "verifier_reason", (Reason.VER_ACCEPT, Reason.VER_DEFER_EXHAUSTED)),

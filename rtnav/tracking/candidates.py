@@ -7,7 +7,8 @@ when the registration is high-confidence multimodal, the near-tie basin (score >
 multimodal ratio x best) closest to the prior, so a repeated structure cannot pull the state
 to the strongest single-frame match.
 
-Tracking registers current and next with `tracking_seeds`; `register_recovery` registers the
+Tracking registers current and next with `tracking_seeds` (the paper's 24-yaw grid around
+the prior, or the near-prior offsets of the `near_seeds` rule); `register_recovery` registers the
 recovery window of a bounded number of rows with `recovery_seeds`.
 """
 
@@ -176,9 +177,10 @@ def register(
     )
 
 
-def tracking_seeds(prior: jax.Array, config: TrackerConfig) -> jax.Array:
-    """[B, C, S_t, 3]: a few yaw offsets around the prior."""
-    return icp.tracking_seeds(prior, config.tracking_yaw_offsets_deg)
+def tracking_seeds(prior: jax.Array, offsets_deg: tuple[float, ...]) -> jax.Array:
+    """[B, C, S_t, 3]: the prior with each yaw offset (degrees) added, translation kept: the
+    paper's grid (TrackerConfig.grid_offsets_deg) or the near-prior set (ours)."""
+    return icp.tracking_seeds(prior, offsets_deg)
 
 
 def recovery_seeds(prior: jax.Array, config: TrackerConfig) -> jax.Array:

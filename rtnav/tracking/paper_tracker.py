@@ -1,8 +1,10 @@
 """Online route-state tracking over the reversed anchor sequence (one call per Return decision).
 
 Per decision and row:
-1. Tracking registration: candidates current and next (C = 2), seeds = a few yaw offsets
-   around each prior (S_t = 5 by default): 2 x S_t registrations per row.
+1. Tracking registration: candidates current and next (C = 2), seeds = the paper's grid of
+   `tracking_yaw_seeds` yaws around each prior (24), or on rows with the `near_seeds` rule
+   (ours) a few yaw offsets near it (5): 2 x S_t registrations per row. Each seed set is one
+   fixed-shape call, skipped (lax.cond) when no row uses it.
 2. Recovery registration, only when some row has failed `recovery_after` decisions in a row:
    the window current + 1 .. current - 2 (C = 4) with all 24 yaw seeds plus the prior, for at
    most ceil(B x recovery_fraction) such rows (oldest attempt first), in a second fixed-shape
@@ -30,10 +32,11 @@ from rtnav.reliability.guard import (
     ReliabilityModel,
 )
 from rtnav.tracking import candidates as cand
-from rtnav.tracking import feature_windows, rules
+from rtnav.tracking import feature_windows
+from rtnav.tracking import rules as tracker_rules
 from rtnav.tracking.estimate import RouteEstimate, TrackOutcome, geometry, no_belief
 from rtnav.tracking.tracker import check_scan
-from rtnav.tracking.tracker_config import DEFAULT_TRACKER, TrackerConfig
+from rtnav.tracking.tracker_config import DEFAULT_TRACKER, TrackerConfig, TrackerRules
 from rtnav.tracking.tracker_features import decision_names, decision_vector, describe_scan
 from rtnav.tracking.tracker_state import TrackerState, fresh_state, merge
 
@@ -57,15 +60,18 @@ def track(
     config: TrackerConfig = DEFAULT_TRACKER,
     model: ReliabilityModel = DEFAULT_MODEL,
     guard: GuardConfig = DEFAULT_GUARD,
+    rules: TrackerRules | None = None,
 ) -> tuple[TrackerState, RouteEstimate]:
     """One Return decision for every row (jittable with config static).
 
     scan_pts: [B, P, 2] metres, body frame (voxelised like the anchors); scan_mask: [B, P].
     odom: the rows' dead reckoning (same odometry frame as the memory). model scores the
-    features into reliabilities; guard (thresholds and mode per row) authorises promotion.
+    features into reliabilities; guard (thresholds and mode per row) authorises promotion;
+    rules: the rows' rule switches (None: the paper's rules on every row).
     """
     scan_pts, scan_mask = check_scan(memory, scan_pts, scan_mask)
     b = scan_pts.shape[0]
+    rules = TrackerRules.uniform(b) if rules is None else rules
     active = state.active
     odom_pose = odom.pose
     robot = pose2d.compose(state.correction, odom_pose)
@@ -75,10 +81,27 @@ def track(
     t_idx = cand.tracking_index(state.current)
     t_prior = cand.priors(memory, t_idx, robot)
     described = describe_scan(scan_pts, scan_mask)
-    trk = cand.register(
-        scan_pts, scan_mask, described, memory, t_idx, robot, cand.tracking_seeds(t_prior, config),
-        config.min_confidence, config,
-    )  # fmt: skip
+    near = jnp.asarray(rules.near_seeds, bool)
+
+    def tracking(offsets):
+        def run(_):
+            return cand.register(
+                scan_pts, scan_mask, described, memory, t_idx, robot,
+                cand.tracking_seeds(t_prior, offsets), config.min_confidence, config,
+            )  # fmt: skip
+
+        return run
+
+    def skip(_):
+        return cand.empty(b, 2)
+
+    # The two seed sets are separate calls so a run whose rows all use one set pays for it
+    # alone; rows of a mixed run are registered by both and keep their own.
+    trk_grid = jax.lax.cond(jnp.any(active & ~near), tracking(config.grid_offsets_deg), skip, None)
+    trk_near = jax.lax.cond(
+        jnp.any(active & near), tracking(config.tracking_yaw_offsets_deg), skip, None
+    )
+    trk = cand.pick(near, trk_near, trk_grid)
     rec, in_rec = cand.register_recovery(
         state, memory, robot, scan_pts, scan_mask, described, recovering, config
     )
@@ -95,14 +118,16 @@ def track(
     # 3. Closure and the localisation it gives.
     h_pose = route_memory.take(memory.pose, h_index)
     n_pose = route_memory.take(memory.pose, jnp.maximum(n.index, 0))
-    clo = rules.closure(h, n, pose2d.compose(pose2d.invert(h_pose), n_pose), config)
+    clo = tracker_rules.closure(
+        h, n, pose2d.compose(pose2d.invert(h_pose), n_pose), config, rules.closure_far_bearing
+    )
     use_n = clo.use_n
     measured = jnp.where(use_n[:, None], clo.pose_n, clo.pose_h)
     src_pose = jnp.where(use_n[:, None], n_pose, h_pose)
     used = cand.pick(use_n, n, h)
     ambiguous = used.multimodal & clo.ok
 
-    prop = rules.localise(
+    prop = tracker_rules.localise(
         state,
         odom_pose,
         src_pose,
@@ -121,16 +146,17 @@ def track(
     # Votes (with the proposal; a jump frame resets them instead).
     changed_p = prop.current != state.current
     has_next = prop.current > 0
-    approach = rules.push_front(state.approach, geo_p["distance"])
+    approach = tracker_rules.push_front(state.approach, geo_p["distance"])
     approach_count = jnp.where(has_next, state.approach_count + 1, 0)
-    trend = rules.approaching(approach, approach_count, config)
+    trend = tracker_rules.approaching(approach, approach_count, config, rules.trend_cap)
     after = route_memory.take(memory.pose, jnp.maximum(prop.current - 2, 0))
     target_pose = route_memory.take(memory.pose, jnp.maximum(prop.current - 1, 0))
-    beyond = rules.passed(belief_p, target_pose, after, prop.current > 1)
-    passed = rules.vote(
-        h, n, clo, prop.accepted, ambiguous, geo_p["distance"], trend, beyond, config
-    )
-    votes = rules.push_front(state.votes, passed)
+    beyond = tracker_rules.passed(belief_p, target_pose, after, prop.current > 1)
+    passed = tracker_rules.vote(
+        h, n, clo, prop.accepted, ambiguous, geo_p["distance"], trend, beyond, config,
+        rules.passed_votes, rules.strict_votes,
+    )  # fmt: skip
+    votes = tracker_rules.push_front(state.votes, passed)
     vote_count = jnp.minimum(state.vote_count + 1, votes.shape[1])
     similar_all = cand.mark_similar(cand.mark_similar(state.self_similar, trk), rec)
     similar = route_memory.take(similar_all, h_index) | route_memory.take(
@@ -138,7 +164,7 @@ def track(
     )
     request = (
         active & has_next & prop.accepted & ~ambiguous & ~changed_p
-        & rules.promotion_due(votes, vote_count, similar, config)
+        & tracker_rules.promotion_due(votes, vote_count, similar, config)
     )  # fmt: skip
 
     # Features, reliability, guard.
@@ -175,12 +201,14 @@ def track(
     g = reliability.decide(rel, state.guard, guard)
 
     # Final update with the guard's authorisation of route-state changes.
-    loc = rules.authorise(prop, state, h_index, g.promotion)
+    loc = tracker_rules.authorise(prop, state, h_index, g.promotion)
     promote = request & g.promotion
     current = jnp.where(promote, loc.current - 1, loc.current).astype(jnp.int32)
     changed = current != state.current
     conf = jnp.where(loc.accepted, used.confidence * amb, decay)
-    good = loc.accepted & (used.confidence >= config.good_confidence)
+    # Paper: a decision fails when it did not localise; ours (confidence_floor): also when it
+    # localised below good_confidence.
+    good = loc.accepted & (~rules.confidence_floor | (used.confidence >= config.good_confidence))
     new = state.replace(
         current=current,
         correction=loc.correction,
@@ -198,7 +226,7 @@ def track(
         decisions=state.decisions + 1,
         windows=windows,
         guard=reliability.record_promotion(
-            state.guard, request | prop.jump_wanted, g.promotion, guard
+            state.guard, request | (prop.jump_wanted & rules.failopen_jumps), g.promotion, guard
         ),
     )
     new = merge(active, new, state)
@@ -215,7 +243,7 @@ def track(
         ],
         R.REJECTED,
     ).astype(jnp.int32)  # fmt: skip
-    s_t = len(config.tracking_yaw_offsets_deg)
+    s_t = jnp.where(near, len(config.tracking_yaw_offsets_deg), config.tracking_yaw_seeds)
     s_r = config.recovery_yaw_seeds + 1
     cost = 2 * s_t * active.astype(jnp.int32) + config.recovery_window * s_r * in_rec.astype(
         jnp.int32

@@ -1,19 +1,23 @@
 """The tracker's per-decision rules on a candidate pair (h = current, n = h - 1), per row.
 
 closure:      n reprojected from h through the memory (T_hn = inv(pose_h) o pose_n) must agree
-              within closure_translation and closure_bearing_deg; otherwise the weaker side is
-              rebuilt from the other when the other's quality is rebuild_ratio x higher, else
-              the closure fails. A side that was rejected is rebuilt from the accepted one.
+              within closure_translation and closure_bearing_deg (ours, `far_only`: the
+              bearing only when next is at least closure_translation away); otherwise the
+              weaker side is rebuilt from the other when the other's quality is
+              rebuild_ratio x higher, else the closure fails. A side that was rejected is
+              rebuilt from the accepted one.
 localise:     the stronger direct registration gives a robot pose in the memory frame; it is
               consistent when the pair is the believed one and it lies within the consistency
               bounds of the belief. An inconsistent localisation is kept pending and accepted
               only when `consistency_frames` agreeing frames confirm it (a relocalisation jump
               to another anchor also needs the guard's route-state authorisation, `authorise`).
-votes:        a vote passes when the frame localised unambiguously, next was measured (not
-              rebuilt), next quality >= vote_quality_ratio x current quality and next is within
-              vote_near, approaching (trend) or already passed (ours, `vote_when_passed`);
-              promote on votes_needed of the last votes_window (similar_votes_* for
-              self-similar anchors).
+votes:        a vote passes when the closure did not fail, next quality >= vote_quality_ratio
+              x current quality and next is within vote_near or approaching (trend; ours,
+              `cap`: only within trend_max_distance); ours: also when next is already passed
+              (`passed_votes`), and only on a localised, unambiguous frame whose next was
+              measured, not rebuilt (`strict`); promote on votes_needed of the last
+              votes_window (similar_votes_* for self-similar anchors).
+Rule switches are [B] bools (rtnav.tracking.tracker_config.TrackerRules); False is the paper's.
 """
 
 from __future__ import annotations
@@ -42,8 +46,16 @@ class Closure:
     dbearing: jax.Array  # rad, bearing disagreement (0 unless both measured)
 
 
-def closure(h: Candidates, n: Candidates, t_hn: jax.Array, config: TrackerConfig) -> Closure:
-    """h, n: the pair's candidates ([B] fields); t_hn [B, 3]: n in h's frame (memory)."""
+def closure(
+    h: Candidates,
+    n: Candidates,
+    t_hn: jax.Array,
+    config: TrackerConfig,
+    far_only: jax.Array | bool = True,
+) -> Closure:
+    """h, n: the pair's candidates ([B] fields); t_hn [B, 3]: n in h's frame (memory);
+    far_only [B] or scalar bool: check the bearing only when the reprojected next is at least
+    closure_translation away (ours; False: always, the paper's rule)."""
     has_n = n.valid
     n_ok = n.accepted & has_n
     both = h.accepted & n_ok
@@ -55,7 +67,9 @@ def closure(h: Candidates, n: Candidates, t_hn: jax.Array, config: TrackerConfig
             jnp.arctan2(n.pose[:, 1], n.pose[:, 0]) - jnp.arctan2(pred_n[:, 1], pred_n[:, 0])
         )
     )
-    far = jnp.hypot(pred_n[:, 0], pred_n[:, 1]) >= config.closure_translation
+    far = (jnp.hypot(pred_n[:, 0], pred_n[:, 1]) >= config.closure_translation) | ~jnp.asarray(
+        far_only, bool
+    )
     agree = (dt <= config.closure_translation) & (
         ~far | (db <= jnp.deg2rad(config.closure_bearing_deg))
     )
@@ -180,8 +194,11 @@ def push_front(ring: jax.Array, value: jax.Array) -> jax.Array:
     return jnp.concatenate([value[:, None].astype(ring.dtype), ring[:, :-1]], axis=1)
 
 
-def approaching(approach: jax.Array, count: jax.Array, config: TrackerConfig) -> jax.Array:
-    """[B] bool: the decreasing approach trend over the last `trend_samples` distances."""
+def approaching(
+    approach: jax.Array, count: jax.Array, config: TrackerConfig, cap: jax.Array | bool = True
+) -> jax.Array:
+    """[B] bool: the decreasing approach trend over the last `trend_samples` distances; cap
+    [B] or scalar bool: only within trend_max_distance of next (ours; False: the paper's)."""
     full = count >= config.trend_samples
     steps = approach[:, :-1] < approach[:, 1:]  # newer below older
     drop = approach[:, -1] - approach[:, 0]
@@ -189,7 +206,7 @@ def approaching(approach: jax.Array, count: jax.Array, config: TrackerConfig) ->
         full
         & (jnp.sum(steps, axis=1) >= config.trend_decreases)
         & (drop >= config.trend_min_drop)
-        & (approach[:, 0] <= config.trend_max_distance)
+        & (~jnp.asarray(cap, bool) | (approach[:, 0] <= config.trend_max_distance))
     )
 
 
@@ -211,16 +228,20 @@ def vote(
     trend: jax.Array,
     beyond: jax.Array,
     config: TrackerConfig,
+    passed_votes: jax.Array | bool = True,
+    strict: jax.Array | bool = True,
 ) -> jax.Array:
-    """[B] bool: this decision's promotion vote passes (beyond: `passed`, if enabled)."""
+    """[B] bool: this decision's promotion vote passes. beyond: `passed`; passed_votes and
+    strict, [B] or scalar bool: the project's two extra clauses (module docstring; False:
+    the paper's rule)."""
     measured_n = n.valid & n.accepted & ~clo.rebuilt_n
+    strict = jnp.asarray(strict, bool)
+    framed = jnp.where(strict, accepted & ~ambiguous & measured_n, clo.ok & n.valid)
     q_h = jnp.where(h.accepted, h.quality, 0.0)
     return (
-        accepted
-        & ~ambiguous
-        & measured_n
+        framed
         & (n.quality >= config.vote_quality_ratio * q_h)
-        & ((distance_n <= config.vote_near) | trend | (beyond & config.vote_when_passed))
+        & ((distance_n <= config.vote_near) | trend | (beyond & jnp.asarray(passed_votes, bool)))
     )
 
 

@@ -1,13 +1,20 @@
-"""Paper defaults of the online route-state tracker (docs/method.md, "Registration and route
-state").
+"""Settings of the online route-state tracker (docs/method.md, "Registration and route state")
+and its per-row rule switches (`TrackerRules`).
 
-Values marked "ours" are not in the paper; each says why it exists.
+Values marked "ours" are not in the paper; each says why it exists. A value that belongs to
+one of the project's own rules (the 5 near-prior seeds, the 0.7 confidence floor, the trend
+cap) is read only by rows whose configuration switches that rule on
+(rtnav.evaluation.configurations, the `ours` preset); the paper's rows follow the paper's text.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+from flax import struct
 
 from rtnav.kernels.icp import DEFAULT_ICP
 from rtnav.kernels.icp_config import ICPConfig
@@ -22,17 +29,21 @@ class TrackerConfig:
     """Registration settings (16 iterations, 0.45 m, basins, multimodality)."""
 
     # Seeds and candidates.
+    tracking_yaw_seeds: int = 24
+    """Paper: yaw seeds of every tracking registration, evenly spaced over the full turn
+    (24: offsets -180..165 deg every 15 deg). Our reading: the grid is centred on the prior's
+    yaw and keeps the prior's translation (the paper gives yaws, not positions)."""
     tracking_yaw_offsets_deg: tuple[float, ...] = (-15.0, -7.5, 0.0, 7.5, 15.0)
-    """Yaw offsets of the seeds around the prior while tracking (ours: the paper's code ran
-    all 24 seeds every decision; 5 near the prior keep tracking cheap)."""
+    """Ours (rows with the `near_seeds` rule): yaw offsets of the seeds around the prior while
+    tracking; 5 near the prior keep every decision cheap, the full grid runs in recovery."""
     recovery_yaw_seeds: int = 24
     """Evenly spaced yaw seeds on recovery (-180..165 deg every 15 deg), plus the prior."""
     recovery_after: int = 3
     """Consecutive failed decisions that put a row into recovery (ours)."""
     good_confidence: float = 0.7
-    """A decision fails unless it localised with at least this confidence (ours): weak but
-    consistent fits still correct the belief, yet a run of them starts recovery instead of
-    locking onto a wrong local fit."""
+    """Ours (rows with the `confidence_floor` rule): a decision fails unless it localised with
+    at least this confidence, so a run of weak but consistent fits starts recovery instead of
+    locking onto a wrong local fit. Paper rows: a decision fails when it did not localise."""
     recovery_behind: int = 1
     """Recovery window: anchors current + recovery_behind ..."""
     recovery_ahead: int = 2
@@ -71,11 +82,9 @@ class TrackerConfig:
     trend_min_drop: float = 0.05
     """m, net decrease over the trend samples."""
     trend_max_distance: float = 1.0
-    """m (ours): the trend clause votes only this close to next, so a steady approach from far
-    away cannot promote early (the authors' lead-lock cascade). math.inf: the paper's rule."""
-    vote_when_passed: bool = True
-    """Ours: a vote also passes once the robot is beyond next along the route, so a state
-    that lagged (e.g. ambiguous frames near next) catches up instead of locking."""
+    """m, ours (rows with the `trend_cap` rule): the trend clause votes only this close to
+    next, so a steady approach from far away cannot promote early (the authors' lead-lock
+    cascade). Paper rows: the trend votes at any distance."""
     votes_needed: int = 3
     votes_window: int = 5
     similar_votes_needed: int = 5
@@ -116,6 +125,10 @@ class TrackerConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"TrackerConfig.{name} must be > 0, got {getattr(self, name)}")
+        if self.tracking_yaw_seeds < 1:
+            raise ValueError(
+                f"TrackerConfig.tracking_yaw_seeds must be >= 1, got {self.tracking_yaw_seeds}"
+            )
         if len(self.tracking_yaw_offsets_deg) < 1:
             raise ValueError("TrackerConfig.tracking_yaw_offsets_deg must hold at least one offset")
         if self.recovery_yaw_seeds < 1:
@@ -157,9 +170,56 @@ class TrackerConfig:
         """Votes kept per row."""
         return max(self.votes_window, self.similar_votes_window)
 
+    @property
+    def grid_offsets_deg(self) -> tuple[float, ...]:
+        """The paper's tracking seeds as yaw offsets from the prior, degrees (-180 ... )."""
+        n = self.tracking_yaw_seeds
+        return tuple(-180.0 + 360.0 * i / n for i in range(n))
+
     def recovery_rows(self, batch: int) -> int:
         """Rows registered in recovery per decision for a batch of `batch` rows."""
         return min(batch, max(1, math.ceil(batch * self.recovery_fraction)))
 
 
 DEFAULT_TRACKER = TrackerConfig()
+
+
+@struct.dataclass
+class TrackerRules:
+    """Per-row switches of the project's own tracker rules, all [B] bool; False everywhere is
+    the paper's text (docs/method.md, "Departures from the paper"). A row's values come from
+    its configuration (rtnav.evaluation.configurations, `Configuration` rule fields).
+
+    near_seeds: tracking registers `tracking_yaw_offsets_deg` near the prior instead of the
+        `tracking_yaw_seeds` grid;
+    confidence_floor: a decision fails unless it localised with >= `good_confidence`;
+    trend_cap: the approach trend votes only within `trend_max_distance` of next;
+    passed_votes: a vote also passes once the robot is beyond next along the route;
+    strict_votes: a vote also needs a localised, unambiguous frame whose next anchor was
+        measured, not rebuilt (paper: the closure did not fail and the quality rule holds);
+    closure_far_bearing: the closure's bearing is checked only when next is at least
+        `closure_translation` away (paper: always);
+    failopen_jumps: refused relocalisation jumps count towards the guard's fail-open (paper:
+        only refused promotions).
+    """
+
+    near_seeds: jax.Array
+    confidence_floor: jax.Array
+    trend_cap: jax.Array
+    passed_votes: jax.Array
+    strict_votes: jax.Array
+    closure_far_bearing: jax.Array
+    failopen_jumps: jax.Array
+
+    @classmethod
+    def uniform(cls, batch: int, ours: bool = False) -> TrackerRules:
+        """Every row the paper's rules (ours=False) or every row the project's."""
+        v = jnp.full((batch,), ours, bool)
+        return cls(**{f: v for f in TRACKER_RULES})
+
+
+TRACKER_RULES = (
+    "near_seeds", "confidence_floor", "trend_cap", "passed_votes", "strict_votes",
+    "closure_far_bearing", "failopen_jumps",
+)  # fmt: skip
+"""TrackerRules' fields, in order."""

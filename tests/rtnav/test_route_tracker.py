@@ -29,7 +29,7 @@ from rtnav.tracking import oracle as route_oracle
 from rtnav.tracking import rules as tracker_rules
 from rtnav.tracking.candidates import Candidates
 from rtnav.tracking.estimate import TrackOutcome
-from rtnav.tracking.tracker_config import DEFAULT_TRACKER
+from rtnav.tracking.tracker_config import DEFAULT_TRACKER, TrackerRules
 from rtnav.tracking.tracker_features import decision_names
 from tests.envs.ray_reference import ray_boxes
 
@@ -134,17 +134,25 @@ class Run:
     dead_bearing: np.ndarray  # odometry-only bearing to the online target
 
 
-@pytest.fixture(scope="module")
-def fns():
+def make_fns(ours: bool = True):
+    """Jitted helpers; track runs the project's rules (ours) or the paper's on every row."""
+    rules = TrackerRules.uniform(B, ours)
     step = jax.jit(lambda o, k, s: odo.integrate_command(o, chunk_command(k) * s, 0.5))
     voxel = jax.jit(lambda p, m: voxel_downsample(p, m, MEMORY.voxel, MEMORY.points))
     record = jax.jit(lambda m, o, p, k, t: rm.record(m, o, p, k, t, jnp.ones(B, bool), MEMORY))
     finalize = jax.jit(lambda m, o, p, k, t: rm.finalize(m, o, p, k, t, jnp.ones(B, bool), MEMORY))
-    track = jax.jit(lambda s, m, o, p, k: paper_tracker.track(s, m, o, p, k, CFG))
+    track = jax.jit(lambda s, m, o, p, k: paper_tracker.track(s, m, o, p, k, CFG, rules=rules))
     oracle = jax.jit(lambda m, t, s: route_oracle.oracle_estimate(m, t, s, CFG))
     return dict(
         step=step, voxel=voxel, record=record, finalize=finalize, track=track, oracle=oracle
     )
+
+
+@pytest.fixture(scope="module")
+def fns():
+    # The scenario tests below pin the project's tracker (the `ours` preset's rules); the
+    # paper's rules have their own scenario (test_paper_rules_on_a_perfect_round_trip).
+    return make_fns(ours=True)
 
 
 def simulate(fns, scenes, starts, legs, drift=(1.0, 1.0), noise=0.0, max_range=20.0,
@@ -256,6 +264,21 @@ def test_perfect_odometry_tracks_the_true_anchor(perfect):
     assert (e["registrations"] == 10).all() and not e["recovering"].any()
     assert e["relocalised"].mean() > 0.95 and np.median(e["confidence"]) > 0.95
     assert (e["outcome"] == TrackOutcome.PROMOTED).sum(0).tolist() == (count - 1).tolist()
+
+
+def test_paper_rules_on_a_perfect_round_trip():
+    # The paper's rules (24-yaw grid at every decision, no confidence floor, no trend cap, no
+    # "passed" votes, bearing closure at any distance) on the same perfect round trips: the
+    # state never runs ahead of the truth, every decision registers 2 x 24 seeds, and the
+    # localisation itself is exact where it is accepted.
+    scenes, starts = office_rows()
+    run = simulate(make_fns(ours=False), scenes, starts, ROUTES)
+    e, o = run.est, run.oracle
+    err = e["anchor_index"] - o["anchor_index"]
+    lead = (err == -1) & (run.true_oracle_distance <= CFG.vote_near)
+    assert ((err >= 0) | lead).all(), err.T
+    assert (e["registrations"][~e["recovering"]] == 2 * CFG.tracking_yaw_seeds).all()
+    assert e["relocalised"].mean() > 0.5
 
 
 def test_online_agrees_with_oracle_and_truth_when_registration_is_exact(perfect):
@@ -384,6 +407,18 @@ def test_closure_rules_table():
     np.testing.assert_array_equal(np.asarray(c.use_n), [0, 0, 1, 0, 0])  # ties use current
 
 
+def test_closure_bearing_near_and_far():
+    # Next predicted 0.5 m ahead (closer than closure_translation), measured 0.3 m to the
+    # side: 0.3 m apart (agrees in position) but 31 deg apart in bearing. The paper checks the
+    # bearing always (fails: neither side dominates); ours only when next is far (agrees).
+    t_hn = jnp.asarray([[0.5, 0.0, 0.0]] * 2)
+    h_pose = jnp.zeros((2, 3))
+    n = candidates(jnp.asarray([[0.5, 0.3, 0.0]] * 2), [10.0, 10.0])
+    far_only = jnp.asarray([False, True])
+    c = tracker_rules.closure(candidates(h_pose, [10.0, 10.0]), n, t_hn, CFG, far_only)
+    np.testing.assert_array_equal(np.asarray(c.failed), [True, False])
+
+
 def test_approach_trend_and_promotion_votes():
     ring = jnp.asarray([[0.6, 0.7, 0.8, 0.85, 0.9], [0.6, 0.7, 0.65, 0.8, 0.9],
                         [0.6, 0.7, 0.6, 0.9, 0.85], [0.88, 0.89, 0.9, 0.91, 0.92],
@@ -391,6 +426,9 @@ def test_approach_trend_and_promotion_votes():
     got = tracker_rules.approaching(ring, jnp.full(5, 5), CFG)
     # 4 decreasing steps; 3 of 4; only 2 of 4; drop below 0.05 m; beyond trend_max_distance.
     np.testing.assert_array_equal(np.asarray(got), [1, 1, 0, 0, 0])
+    # The paper's trend has no cap: the far steady approach votes too.
+    paper = tracker_rules.approaching(ring, jnp.full(5, 5), CFG, cap=False)
+    np.testing.assert_array_equal(np.asarray(paper), [1, 1, 0, 0, 1])
     assert not bool(tracker_rules.approaching(ring[:1], jnp.asarray([4]), CFG)[0])
     votes = jnp.asarray([[1, 0, 1, 0, 1, 0, 0, 0], [1, 1, 0, 0, 0, 1, 1, 1],
                          [1, 1, 1, 0, 1, 1, 0, 0], [1, 1, 1, 0, 0, 0, 0, 0]], bool)  # fmt: skip

@@ -1,5 +1,6 @@
-"""Terminal verifier (D3): every outcome from docs/method.md, "Interfaces", a deferred STOP never
-accepted (and the original defect as an ablation), the veto drive, jit and batching."""
+"""Terminal verifier (D3): every outcome from docs/method.md, "Interfaces", under the paper's
+rules and the project's (`ours`), a deferred STOP never accepted (and the original defect as an
+ablation), the veto drive, jit and batching."""
 
 import jax
 import jax.numpy as jnp
@@ -11,6 +12,8 @@ from hypothesis import strategies as st
 from rtnav.interfaces.verifier import (
     DEFAULT_VERIFIER,
     DEFER_APPROACH,
+    DEFER_SCAN,
+    DEFER_WAIT,
     DRIVE_LINE,
     DRIVE_ROUTE,
     VerifierConfig,
@@ -36,7 +39,9 @@ DEFAULTS = dict(
     defers=0,
     veto_left=0,
     accepts=False,  # exhausted_accepts: the defect's ablation
+    ours=False,  # the project's rules: support_accepts, veto_defers, defer scan, route drive
 )
+WAIT = (FORWARD, 0)  # the paper's defer: nothing moves this chunk, the policy is asked again
 
 # (overrides of DEFAULTS, expected reason, expected executed (kind, chunks), expected new state
 #  (confirm, streak, defers, veto_left))
@@ -47,19 +52,35 @@ TABLE = [
     (dict(vla=(STOP, 0), home=4.0), R.VER_VETO, (FORWARD, 2), (0, 0, 0, 2)),
     (dict(vla=(STOP, 0), home=4.0, home_bearing=60.0), R.VER_VETO, (LEFT, 3), (0, 0, 0, 2)),
     (dict(vla=(STOP, 0), home=4.0, home_bearing=-25.0), R.VER_VETO, (RIGHT, 2), (0, 0, 0, 2)),
-    (dict(vla=(STOP, 0), conf=0.49), R.VER_DEFER, (LEFT, 3), (0, 0, 1, 0)),
-    (dict(vla=(STOP, 0), conf=0.2, home=9.0), R.VER_DEFER, (LEFT, 3), (0, 0, 1, 0)),
-    (dict(vla=(STOP, 0), conf=0.2, defers=4), R.VER_DEFER_HELD, (LEFT, 3), (0, 0, 5, 0)),
+    (dict(vla=(STOP, 0), conf=0.49), R.VER_DEFER, WAIT, (0, 0, 1, 0)),
+    (dict(vla=(STOP, 0), conf=0.49, ours=True), R.VER_DEFER, (LEFT, 3), (0, 0, 1, 0)),
+    (dict(vla=(STOP, 0), conf=0.2, home=9.0), R.VER_DEFER, WAIT, (0, 0, 1, 0)),
+    (dict(vla=(STOP, 0), conf=0.2, defers=4), R.VER_DEFER_HELD, WAIT, (0, 0, 5, 0)),
+    (dict(vla=(STOP, 0), conf=0.2, defers=4, ours=True), R.VER_DEFER_HELD, (LEFT, 3), (0, 0, 5, 0)),
     (
         dict(vla=(STOP, 0), conf=0.2, defers=4, accepts=True),
         R.VER_DEFER_EXHAUSTED,
         (STOP, 0),
         (0, 0, 0, 0),
     ),
-    (dict(vla=(STOP, 0), home=4.0, guard=False), R.VER_VETO_GUARD_BLOCKED, (LEFT, 3), (0, 0, 1, 0)),
-    # weak confidence, but anchor support near the start accepts the request
+    # a veto the guard refuses: the paper lets the request stand; ours defers it
+    (dict(vla=(STOP, 0), home=4.0, guard=False), R.VER_VETO_GUARD_STOP, (STOP, 0), (0, 0, 0, 0)),
+    (
+        dict(vla=(STOP, 0), home=4.0, guard=False, ours=True),
+        R.VER_VETO_GUARD_BLOCKED,
+        (LEFT, 3),
+        (0, 0, 1, 0),
+    ),
+    # weak confidence with anchor support near the start: the paper defers (a request is
+    # accepted only on high confidence within the radius); ours accepts on home support
     (
         dict(vla=(STOP, 0), conf=0.2, anchor_d=1.0, anchor_from_start=2.0, streak=1),
+        R.VER_DEFER,
+        WAIT,
+        (0, 2, 1, 0),
+    ),
+    (
+        dict(vla=(STOP, 0), conf=0.2, anchor_d=1.0, anchor_from_start=2.0, streak=1, ours=True),
         R.VER_ACCEPT,
         (STOP, 0),
         (0, 2, 0, 0),
@@ -118,6 +139,13 @@ def _pack(rows):
         guard_ok=col("guard", bool),
         enabled=col("enabled", bool),
         exhausted_accepts=col("accepts", bool),
+        support_accepts=col("ours", bool),
+        veto_defers=col("ours", bool),
+    )
+    ours = col("ours", bool)
+    args["config"] = DEFAULT_VERIFIER.replace(
+        defer_mode=jnp.where(ours, DEFER_SCAN, DEFAULT_VERIFIER.defer_mode),
+        drive_toward=jnp.where(ours, DRIVE_ROUTE, DEFAULT_VERIFIER.drive_toward),
     )
     return state, args
 
@@ -142,25 +170,31 @@ def test_table_covers_every_verifier_code():
     assert {row[1] for row in TABLE} == set(codes_of("verifier"))
 
 
-def _run(verify_jit, steps, config=DEFAULT_VERIFIER, state=None, exhausted_accepts=False):
-    """Feed one row a sequence of dicts (overrides of DEFAULTS); returns reasons and stops."""
+def _run(
+    verify_jit, steps, config=DEFAULT_VERIFIER, state=None, exhausted_accepts=False, ours=False
+):
+    """Feed one row a sequence of dicts (overrides of DEFAULTS); returns reasons and stops.
+    ours: the project's verifier rules (config's defer_mode / drive_toward then unused)."""
     state = init_state(1) if state is None else state
     reasons, stops, actions = [], [], []
     for step in steps:
-        _, args = _pack([({**step, "accepts": exhausted_accepts},)])
-        d, state = verify_jit(state, **args, config=config)
+        _, args = _pack([({**step, "accepts": exhausted_accepts, "ours": ours},)])
+        if not ours:
+            args["config"] = config
+        d, state = verify_jit(state, **args)
         reasons.append(R(int(d.reason[0])))
         stops.append(bool(d.stop[0]))
         actions.append((int(d.kind[0]), int(d.chunks[0])))
     return reasons, stops, actions
 
 
-def test_a_deferred_stop_is_never_accepted(verify_jit):
+@pytest.mark.parametrize("ours, action", [(False, WAIT), (True, (LEFT, 3))])
+def test_a_deferred_stop_is_never_accepted(verify_jit, ours, action):
     weak_stop = dict(vla=(STOP, 0), conf=0.2)
-    reasons, stops, actions = _run(verify_jit, [weak_stop] * 12)
+    reasons, stops, actions = _run(verify_jit, [weak_stop] * 12, ours=ours)
     assert reasons == [R.VER_DEFER] * 4 + [R.VER_DEFER_HELD] * 8
     assert not any(stops)
-    assert all(a == (LEFT, 3) for a in actions)  # the in-place scan goes on
+    assert all(a == action for a in actions)  # the wait (paper) or in-place scan (ours) goes on
     # Evidence that turns still decides: a confident request near home is accepted.
     reasons, stops, _ = _run(verify_jit, [weak_stop] * 6 + [dict(vla=(STOP, 0))])
     assert reasons[-1] == R.VER_ACCEPT and stops[-1]
@@ -168,7 +202,7 @@ def test_a_deferred_stop_is_never_accepted(verify_jit):
 
 def test_the_defect_ablation_accepts_after_the_bound(verify_jit):
     weak_stop = dict(vla=(STOP, 0), conf=0.2)
-    reasons, stops, actions = _run(verify_jit, [weak_stop] * 5, exhausted_accepts=True)
+    reasons, stops, actions = _run(verify_jit, [weak_stop] * 5, exhausted_accepts=True, ours=True)
     assert reasons == [R.VER_DEFER] * 4 + [R.VER_DEFER_EXHAUSTED]
     assert stops == [False] * 4 + [True]
     assert all(a == (LEFT, 3) for a in actions[:4])  # in-place scan, 4 x 45 = 180 degree
@@ -201,14 +235,16 @@ def test_defer_bound_is_configurable(verify_jit, max_defers):
         max_size=14,
     )
 )
-def test_stop_executes_only_on_accept_or_force(verify_jit, seq):
+@pytest.mark.parametrize("ours", [False, True])
+def test_stop_executes_only_on_accept_or_force(verify_jit, ours, seq):
     steps = [
         dict(vla=(STOP, 0) if s else (FORWARD, 1), conf=c, home=h, guard=g) for s, c, h, g in seq
     ]
-    reasons, stops, actions = _run(verify_jit, steps)
+    reasons, stops, actions = _run(verify_jit, steps, ours=ours)
     streak = 0
     for reason, stop, action in zip(reasons, stops, actions, strict=True):
-        terminal = {R.VER_ACCEPT, R.VER_FORCE}
+        # The paper's verifier also executes a STOP whose veto the guard refused.
+        terminal = {R.VER_ACCEPT, R.VER_FORCE} | (set() if ours else {R.VER_VETO_GUARD_STOP})
         assert stop == (reason in terminal) == (action[0] == STOP)
         deferred = (R.VER_DEFER, R.VER_VETO_GUARD_BLOCKED, R.VER_DEFER_HELD)
         if reason in deferred:
@@ -266,7 +302,7 @@ def test_non_finite_estimates_are_weak_evidence(verify_jit):
     reasons, stops, actions = _run(
         verify_jit, [dict(vla=(STOP, 0), home=nan, home_bearing=nan, anchor_d=nan)]
     )
-    assert reasons == [R.VER_DEFER] and not stops[0] and actions == [(LEFT, 3)]
+    assert reasons == [R.VER_DEFER] and not stops[0] and actions == [WAIT]
 
 
 def _random_inputs(rng, t, b):
@@ -318,6 +354,13 @@ def test_bad_config():
     with pytest.raises(ValueError, match="max_defers"):
         VerifierConfig(max_defers=-1)
     with pytest.raises(ValueError, match="defer_mode"):
-        VerifierConfig(defer_mode=2)
+        VerifierConfig(defer_mode=3)
+
+
+def test_paper_defaults():
+    # The paper's verifier: defer = the STOP not executed while navigation goes on (our
+    # reading: a one-chunk wait), veto drives on the straight line to the estimated home.
+    assert DEFAULT_VERIFIER.defer_mode == DEFER_WAIT
+    assert DEFAULT_VERIFIER.drive_toward == DRIVE_LINE
     with pytest.raises(ValueError, match="high_confidence"):
         VerifierConfig(high_confidence=1.5)
