@@ -165,7 +165,8 @@ def run_blocks(
                 post_sh += (by_row,) * len(inputs) + (shared, shared)
                 post = engine.placed("post", post_fn, post_sh, post_args, b)
             ro, log = post(*post_args)
-            logs.append(log)
+            # A failed call is no decision, but the decision table keeps its step and reason.
+            logs.append({**log, "policy_failed": deciding & infra})
             now = np.asarray(ro.status.active)
             ended = np.flatnonzero(active & ~now)
             if ended.size and end_rows is not None:
