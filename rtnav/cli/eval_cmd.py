@@ -224,7 +224,7 @@ HELP = inspect.cleandoc(eval_command.__doc__) + "\n\n" + exit_codes_help()
 def check_out(out: Path, resume: bool, overwrite: bool) -> None:
     """The one-line exit-2 errors of --out, --resume and --overwrite that need nothing built:
     an existing run without either flag, both flags, a folder that is no run."""
-    from rtnav.evaluation.results import is_run_dir, remove_run
+    from rtnav.evaluation.results import foreign_entries, is_run_dir, remove_run
 
     if resume and overwrite:
         fail("--resume continues the run in --out and --overwrite replaces it: pass one")
@@ -239,7 +239,7 @@ def check_out(out: Path, resume: bool, overwrite: bool) -> None:
                 remove_run(out, dry_run=True)
             except ValueError as err:
                 fail(str(err))
-    elif out.exists() and (not out.is_dir() or any(out.iterdir())):
+    elif out.exists() and (not out.is_dir() or foreign_entries(out)):
         fail(f"{out} exists and is not an rtnav run directory; choose another --out")
 
 

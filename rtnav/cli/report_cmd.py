@@ -88,7 +88,8 @@ def _sweep_rows(configs: list[dict]) -> list[tuple[str, tuple | None]]:
 def draw_figures(run_dir, configs: list[dict], folder: Path) -> tuple[dict, dict]:
     """The study's figures of this run (rtnav.reproduce.figures.draw_all: arrival vs success,
     failure distances, trajectories, reliability diagrams, the guard sweep) into folder, with
-    the study's bootstrap and trajectory pair. Returns ({figure: path}, {figure: why not})."""
+    the study's bootstrap and trajectory pair (the run's first two rows when it lacks one of
+    them). Returns ({figure: path}, {figure: why not})."""
     from rtnav.evaluation.configurations import ESTIMATE_NONE, ESTIMATE_ONLINE
     from rtnav.reproduce import bootstrap, decision_tables, figures, tables
     from rtnav.reproduce.analysis import jsonable
@@ -103,7 +104,9 @@ def draw_figures(run_dir, configs: list[dict], folder: Path) -> tuple[dict, dict
     seed = int(run_dir.config.get("seed", study.seed))
     w = bootstrap.weights(len(o.ids), study.bootstrap, seed)
     info = {}
-    for eid, family, scene in zip(eps["episode_id"], eps["family"], eps["scene_id"], strict=True):
+    n = len(eps["episode_id"])  # tables without scene columns have no floor plan to draw
+    families, scenes = eps.get("family", [None] * n), eps.get("scene_id", [""] * n)
+    for eid, family, scene in zip(eps["episode_id"], families, scenes, strict=True):
         info[int(eid)] = {
             "episode_id": int(eid),
             "family": str(family),
@@ -111,6 +114,8 @@ def draw_figures(run_dir, configs: list[dict], folder: Path) -> tuple[dict, dict
         }
     procedural = all(e["scene_seed"] is not None for e in info.values())
     pair = tuple(study.trajectory_pair)
+    if not set(pair) <= set(o.names) and len(o.names) >= 2:  # the run's first two rows instead
+        pair = tuple(o.names[:2])
     sweep_rows = _sweep_rows([c for c in configs if c["name"] in o.names])
     sweep = []
     if sweep_rows:

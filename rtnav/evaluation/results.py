@@ -203,8 +203,9 @@ def is_run_dir(root: Path) -> bool:
     return (Path(root) / MANIFEST).is_file() and (Path(root) / CONFIG).is_file()
 
 
-def _foreign(root: Path) -> list[str]:
-    """Entries of root that are no part of a run (atomic writes' *.tmp leftovers are)."""
+def foreign_entries(root: Path) -> list[str]:
+    """Entries of the folder root that are no part of a run (atomic writes' *.tmp leftovers
+    are part of one)."""
     known = set(RUN_FILES) | set(RUN_FOLDERS)
     return sorted(
         p.name for p in Path(root).iterdir() if p.name not in known and not p.name.endswith(".tmp")
@@ -221,7 +222,7 @@ def remove_run(root: Path, dry_run: bool = False) -> None:
         raise ValueError(
             f"{root} is not an rtnav run directory (no {MANIFEST} and {CONFIG}); nothing removed"
         )
-    foreign = _foreign(root)
+    foreign = foreign_entries(root)
     if foreign:
         shown = ", ".join(foreign[:5]) + (", ..." if len(foreign) > 5 else "")
         raise ValueError(
@@ -261,7 +262,9 @@ class RunDir:
                 raise ValueError(self._mismatch(manifest.get("config_hash")))
             self.manifest = manifest
         else:
-            if self.root.exists() and any(self.root.iterdir()):
+            # A folder holding only a run's files but no manifest is a run killed before its
+            # first write: it starts afresh (the manifest is the commit point).
+            if self.root.exists() and (not self.root.is_dir() or foreign_entries(self.root)):
                 raise ValueError(f"{self.root} exists and is not an rtnav run directory")
             self.manifest = {"config_hash": self.hash, "batches": {}}
         for table in TABLES:

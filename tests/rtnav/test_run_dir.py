@@ -162,3 +162,13 @@ def test_remove_run_removes_a_run_and_refuses_anything_else(tmp_path):
     with pytest.raises(ValueError, match="not an rtnav run directory"):
         remove_run(plain)
     assert (plain / "data.csv").exists()
+
+
+def test_a_run_killed_before_its_manifest_starts_afresh(tmp_path):
+    # What RunDir writes before its manifest: the table folders and config.json.
+    (tmp_path / "episodes").mkdir()
+    (tmp_path / "steps").mkdir()
+    (tmp_path / "config.json").write_text("{}")
+    assert not is_run_dir(tmp_path)
+    rd = RunDir(tmp_path, CONFIG, resume=False)
+    assert rd.finished() == set() and is_run_dir(tmp_path)
