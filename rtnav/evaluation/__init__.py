@@ -16,11 +16,11 @@ __getattr__, __dir__, __all__ = lazy_exports(
     __name__,
     {
         "configurations": ("BUILTIN", "PAPER_TABLE", "Configuration", "resolve", "with_thresholds"),
-        "runner": ("Engine", "run", "run_batch"),
+        "runner": ("Engine", "run", "run_batch", "run_outbound"),
         "runner_config": ("RunnerConfig",),
         "results": ("RunDir", "read_tables"),
         "episode_pool": ("episode_pool", "episodes_from_file"),
-        "cohort": ("Cohort", "select_cohort", "selected_pool"),
+        "cohort": ("Cohort", "pilot_cohort", "pilot_select", "select_cohort", "selected_pool"),
         "metrics": ("leg_metrics", "mcnemar_exact", "return_given_outbound"),
         "table1": ("format_table", "table_one"),
         "sharding": ("RowPlacement",),

@@ -8,6 +8,7 @@ set of other configurations leave every row's draws unchanged.
     episode:  fold_in(PRNGKey(seed), episode_id)
     Outbound: fold_in(episode, OUTBOUND_STREAM)                (shared by every configuration)
     Return:   fold_in(fold_in(episode, name_id(configuration)), RETURN_STREAM)
+    pilot j:  fold_in(episode, PILOT_STREAM + j)               (cohort selection only)
     chunk t:  split(fold_in(leg key, t), 3) -> (policy, body, LiDAR)
 
 The leg key itself also draws the leg's start (the Outbound's first body state, scan and
@@ -27,6 +28,9 @@ from rtnav.envs import row_keys
 
 OUTBOUND_STREAM = 0
 RETURN_STREAM = 1
+PILOT_STREAM = 2
+"""Cohort pilots (rtnav.evaluation.cohort.pilot_select): pilot j's Outbound runs on stream
+PILOT_STREAM + j, independent of the evaluation's own Outbound."""
 
 
 def name_id(name: str) -> int:

@@ -66,7 +66,7 @@ from rtnav.envs.bodies.body import Body
 from rtnav.envs.episodes import Episode
 from rtnav.envs.scenes.scene import Scene
 from rtnav.envs.world import build_world
-from rtnav.evaluation import host_leg, row_streams
+from rtnav.evaluation import configurations, host_leg, row_streams
 from rtnav.evaluation.configurations import ESTIMATE_ONLINE, Configuration, row_arrays
 from rtnav.evaluation.host_leg import LegContext
 from rtnav.evaluation.leg_tables import episode_columns, step_columns
@@ -342,6 +342,70 @@ def return_order(configs: list[Configuration]) -> list[int]:
     return online + [i for i, c in enumerate(configs) if c.estimate != ESTIMATE_ONLINE]
 
 
+OUTBOUND_CONFIGURATION = configurations.resolve("language_only")[0]
+"""The row configuration of every Outbound (no interface acts there): fixed, so the Outbound
+does not depend on which configurations a run evaluates."""
+
+
+@dataclass(frozen=True)
+class OutboundLeg:
+    """A batch's Outbound: the rows' scenes, starts [n, 3], reverse episodes, the leg's
+    context (instruction table: episode e's Outbound at 2e, its Return at 2e + 1) and result."""
+
+    scenes: list[Scene]
+    starts: np.ndarray
+    reverse: list[Episode]
+    context: LegContext
+    result: LegResult
+
+
+def _outbound(engine: Engine, episodes, scenes, keys, progress=None) -> OutboundLeg:
+    """Run the Outbound of `episodes`, rows keyed by keys [n, 2]. The leg runs under
+    OUTBOUND_CONFIGURATION whatever configurations the batch evaluates, so it is the same
+    leg for every set of configurations."""
+    n = len(episodes)
+    rows_scenes = [scenes[e.scene_seed] for e in episodes]
+    world, _ = build_world(rows_scenes, engine.body)
+    starts = np.stack([e.start for e in episodes]).astype(np.float32)
+    goals = [e.goal for e in episodes]
+    spec = _spec(engine, OUTBOUND, goals, [e.path for e in episodes], 2 * np.arange(n))
+    dist0 = np.linalg.norm(starts[:, :2] - np.stack(goals), axis=1)
+    ro = _initial(engine, world, starts, keys, dist0)
+    rc_out = decision.RowConfig.from_arrays(row_arrays([OUTBOUND_CONFIGURATION], np.zeros(n, int)))
+    reverse_of = [e.reverse() for e in episodes]
+    instructions = [
+        t for e, r in zip(episodes, reverse_of, strict=True) for t in (e.instruction, r.instruction)
+    ]
+    ctx = LegContext(instructions, np.array([e.scene_seed for e in episodes]), scenes)
+    result = _run_leg(engine, world, spec, rc_out, ro, keys, 0, OUTBOUND, progress, ctx)
+    return OutboundLeg(rows_scenes, starts, reverse_of, ctx, result)
+
+
+def run_outbound(
+    engine: Engine,
+    episodes: list[Episode],
+    scenes: dict[int, Scene],
+    seed: int,
+    stream: int = row_streams.OUTBOUND_STREAM,
+    progress: Callable[[int], None] | None = None,
+) -> dict[str, np.ndarray]:
+    """The Outbound alone of `episodes` (one batch), rows keyed by (seed, episode id, stream):
+    a pilot of the policy under test. Returns [n] columns episode_id, success (stopped within
+    the success radius), distance (m, to the goal at the end), infrastructure_failure."""
+    ep_keys = row_streams.episode_keys(seed, [e.episode_id for e in episodes])
+    keys = row_keys.fold_rows(ep_keys, stream)
+    leg = _outbound(engine, episodes, scenes, keys, progress).result
+    st, rows = leg.final.status, np.arange(len(episodes))
+    started = st.end_reason[rows] != protocol.END_NOT_STARTED
+    dist = leg.final.end_distance[rows]
+    return {
+        "episode_id": np.array([e.episode_id for e in episodes], np.int64),
+        "success": started & st.stopped[rows] & (dist <= engine.protocol.success_radius),
+        "distance": dist,
+        "infrastructure_failure": st.end_reason[rows] == protocol.END_INFRASTRUCTURE,
+    }
+
+
 def run_batch(
     engine: Engine,
     episodes: list[Episode],
@@ -355,23 +419,9 @@ def run_batch(
     so the batch's size and composition change no row's outcome."""
     n = len(episodes)
     ep_keys = row_streams.episode_keys(engine.runner.seed, [e.episode_id for e in episodes])
-    k_out = row_streams.outbound_keys(ep_keys)
-    rows_scenes = [scenes[e.scene_seed] for e in episodes]
-    world, _ = build_world(rows_scenes, engine.body)
-    starts = np.stack([e.start for e in episodes]).astype(np.float32)
-    goals = [e.goal for e in episodes]
-    spec = _spec(engine, OUTBOUND, goals, [e.path for e in episodes], 2 * np.arange(n))
-    dist0 = np.linalg.norm(starts[:, :2] - np.stack(goals), axis=1)
-    ro = _initial(engine, world, starts, k_out, dist0)
-    rc_out = decision.RowConfig.from_arrays(row_arrays([configs[0]], np.zeros(n, int)))
-    reverse_of = [e.reverse() for e in episodes]
-    # The batch's instruction table: episode e's Outbound at 2e, its Return at 2e + 1.
-    instructions = [
-        t for e, r in zip(episodes, reverse_of, strict=True) for t in (e.instruction, r.instruction)
-    ]
-    seeds = np.array([e.scene_seed for e in episodes])
-    ctx_out = LegContext(instructions, seeds, scenes)
-    outbound = _run_leg(engine, world, spec, rc_out, ro, k_out, 0, OUTBOUND, progress, ctx_out)
+    leg = _outbound(engine, episodes, scenes, row_streams.outbound_keys(ep_keys), progress)
+    rows_scenes, starts, reverse_of, outbound = leg.scenes, leg.starts, leg.reverse, leg.result
+    instructions, seeds = leg.context.instructions, leg.context.scene_ids
 
     order = return_order(configs)
     cfg_of_row = np.repeat(order, n)
