@@ -57,7 +57,7 @@ class RemoteServersConfig:
     max_attempts: int = 4
 
 
-COHORTS = ("selected", "all")
+COHORTS = ("selected", "route_factor", "all")
 
 
 @dataclass(frozen=True)
@@ -74,9 +74,14 @@ class EvalSettings:
     # NAME:rules=ours so results say what ran. A row's own `:rules=` override wins.
     rules: str = "paper"
     policy: str = "surrogate"
-    # "selected": the paper-style cohort (rtnav.evaluation.cohort: the easiest `episodes` of
-    # episodes x 264/50 candidate routes); "all": the unselected procedural pool.
+    # "selected": the paper-style cohort (rtnav.evaluation.cohort.pilot_select): the `episodes`
+    # of episodes x 264/50 candidates whose pilot Outbounds, walked by the policy under test on
+    # streams of their own, succeeded most (recorded in the run's cohort.json);
+    # "route_factor": the former rule the surrogate was fitted on (the routes the surrogate's
+    # private difficulty factor finds easiest); "all": the unselected procedural pool.
     cohort: str = "selected"
+    # Pilot Outbounds per candidate of the "selected" cohort (its observed history).
+    cohort_pilots: int = 1
     # Reliability model of the online rows: "default" (the bundled trained model,
     # rtnav/reliability/reliability_model; an error when none is bundled or it cannot be read),
     # "heuristic" (the hand-written stand-in, only when named), or the path of a checkpoint
@@ -112,6 +117,8 @@ class EvalSettings:
             raise ValueError(f"unknown cohort {self.cohort!r}; choose from {', '.join(COHORTS)}")
         if self.episodes < 1:
             raise ValueError(f"episodes must be >= 1, got {self.episodes}")
+        if self.cohort_pilots < 1:
+            raise ValueError(f"cohort_pilots must be >= 1, got {self.cohort_pilots}")
         if self.rules not in PRESETS:
             raise ValueError(f"unknown rules {self.rules!r}; choose from {', '.join(PRESETS)}")
         # Frozen: the preset is resolved into the row names once, here (idempotent).

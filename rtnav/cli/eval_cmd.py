@@ -55,9 +55,10 @@ def eval_command(
     ),
     cohort: str = typer.Option(
         None,
-        help="selected: the paper-style cohort, the easiest routes of 264/50 x as many "
-        "candidates (what the surrogate was calibrated on); all: the unselected pool "
-        "[default: selected]",
+        help="selected: the paper-style cohort, the episodes of 264/50 x as many candidates "
+        "whose pilot Outbounds, walked by the policy under test, succeeded most (recorded in "
+        "cohort.json); route_factor: the former rule the surrogate was fitted on (its private "
+        "route difficulty); all: the unselected pool [default: selected]",
     ),
     batch_episodes: int = typer.Option(
         None, help="episodes per batch; each finished batch is saved [default: 16]"
@@ -113,7 +114,7 @@ def eval_command(
     from rtnav import build
     from rtnav import settings as settings_mod
     from rtnav.build import frame_provider, make_policy, remote_config
-    from rtnav.evaluation.cohort import selected_pool
+    from rtnav.evaluation.cohort import pilot_pool, selected_pool
     from rtnav.evaluation.configurations import resolve
     from rtnav.evaluation.episode_pool import episode_pool, episodes_from_file
     from rtnav.evaluation.runner import run
@@ -143,18 +144,33 @@ def eval_command(
     # reliability checkpoint fails at once; neither ever falls back to a stand-in.
     body_obj = build.make_body(s)
     reliability_obj = build.reliability_model(s)
+    pool = scenes = None  # the "selected" cohort is piloted once the run directory is open
     if episodes_file is not None:  # validated before anything is written
         pool, scenes = episodes_from_file(episodes_file, s.family, convention)
-    elif s.cohort == "selected":
+    elif s.cohort == "route_factor":
         pool, scenes = selected_pool(s.family, s.episodes, s.seed)
-    else:
+    elif s.cohort == "all":
         pool, scenes = episode_pool(s.family, s.episodes, s.seed)
     resolved = s.to_dict()
     if episodes_file is not None:
         resolved["episodes_file"] = {"path": str(episodes_file), "convention": convention}
-    n_batches = math.ceil(len(pool) / s.runner.batch_episodes)
+    n_episodes = s.episodes if pool is None else len(pool)
+    n_batches = math.ceil(n_episodes / s.runner.batch_episodes)
+
+    def piloted(engine, run_dir):
+        """The pilot cohort (cohort.json; reused on --resume), with a progress bar."""
+        if pool is not None:
+            return pool, scenes
+        bar = tqdm(unit="chunk", desc="cohort pilot")
+        try:
+            return pilot_pool(
+                engine, s.family, s.episodes, s.seed, s.cohort_pilots, run_dir.root, bar.update
+            )
+        finally:
+            bar.close()
+
     typer.echo(
-        f"{len(pool)} episodes x {len(chosen)} configurations, policy {s.policy}"
+        f"{n_episodes} episodes x {len(chosen)} configurations, policy {s.policy}"
         f"{' (behavioural surrogate, not a VLM)' if s.policy == 'surrogate' else ''}, "
         f"results in {out}",
         err=True,
@@ -173,7 +189,12 @@ def eval_command(
         resolved["reliability_model"] = reliability_obj.name
         resolved["stand_ins"] = ran
         # Opened here for the settings check and the resume report; the driver reopens it.
-        open_run(out, resolved, resume, overwrite, n_batches)
+        run_dir = open_run(out, resolved, resume, overwrite, n_batches)
+        if pool is None:  # the pilot runs here, on a local engine of the same policy and body
+            pilot_engine = build.make_engine(
+                s, make_policy(s.policy, s), body=body_obj, reliability=reliability_obj
+            )
+            pool, scenes = piloted(pilot_engine, run_dir)
         run_dir = eval_on_ray(
             s, resolved, pool, scenes, out, True, address=ray_address, devices=devices,
             batches_per_shard=shard_batches, node_servers=node_servers,
@@ -193,6 +214,7 @@ def eval_command(
             resolved["reliability_model"] = engine.reliability.name
             resolved["stand_ins"] = ran
             run_dir = open_run(out, resolved, resume, overwrite, n_batches)
+            pool, scenes = piloted(engine, run_dir)
             run(
                 engine,
                 pool,

@@ -16,8 +16,10 @@ difficulty factor (`route_factor_z`, the surrogate's private per-route hazard) a
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import jax.numpy as jnp
@@ -176,3 +178,45 @@ def pilot_cohort(
     used = {e.scene_seed for e in cohort}
     z = np.array([episode_route_z(e) for e in pool])
     return Cohort(cohort, reverse, {s: scenes[s] for s in used}, z, chosen, record)
+
+
+COHORT_FILE = "cohort.json"
+"""The run directory's record of how its cohort was chosen (pilot_select's record)."""
+
+
+def pilot_pool(
+    engine,
+    family: str,
+    episodes: int,
+    seed: int,
+    pilots: int,
+    run_dir: Path,
+    progress: Callable[[int], None] | None = None,
+) -> tuple[list[Episode], dict[int, Scene]]:
+    """The pilot-selected cohort of a run as its episode pool (rank order) and scenes.
+
+    The pilot Outbounds run with `engine` (the evaluation's policy and body) in batches of
+    engine.runner.batch_episodes, rows keyed by (seed, episode id, PILOT_STREAM + j); the
+    record goes to run_dir/cohort.json. A run directory that already holds cohort.json (a
+    resumed run: its settings were checked) reuses the recorded choice instead of piloting
+    again."""
+    from rtnav.evaluation.results import write_json
+    from rtnav.evaluation.runner import run_outbound
+
+    candidates = max(episodes, int(round(episodes * PAPER_CANDIDATE_RATIO)))
+    pool, scenes = episode_pool(family, candidates, seed)
+    saved = run_dir / COHORT_FILE
+    if saved.exists():
+        ids = json.loads(saved.read_text())["chosen_episode_ids"]
+        index = {int(e.episode_id): k for k, e in enumerate(pool)}
+        chosen = np.array([index[int(i)] for i in ids])
+    else:
+
+        def walk(batch: list[Episode], stream: int) -> dict[str, np.ndarray]:
+            return run_outbound(engine, batch, scenes, seed, stream, progress)
+
+        chosen, record = pilot_select(walk, pool, episodes, pilots, engine.runner.batch_episodes)
+        record.update({"family": family, "seed": seed, "candidate_ratio": PAPER_CANDIDATE_RATIO})
+        write_json(saved, record)
+    cohort = [pool[i] for i in chosen]
+    return cohort, {s: scenes[s] for s in {e.scene_seed for e in cohort}}

@@ -49,7 +49,9 @@ TABLES = ("episodes", "steps")
 # What a run directory may hold besides its tables: the files `rtnav eval` and `rtnav report`
 # write beside them, and the distributed driver's folders (rtnav.distributed: staged batches,
 # shard attempts). `remove_run` removes these and refuses a folder holding anything else.
-RUN_FILES = (CONFIG, CODES, MANIFEST, "table1.md", "table2.txt", "summary.json", "shards.json")
+RUN_FILES = (
+    CONFIG, CODES, MANIFEST, "table1.md", "table2.txt", "summary.json", "shards.json", "cohort.json"
+)  # fmt: skip
 RUN_FOLDERS = (*TABLES, "staged", "shards", "figures")
 
 

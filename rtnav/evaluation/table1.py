@@ -124,6 +124,8 @@ def fitted_note(fitted: dict | None, marked: str = 'the "fitted" column names') 
         [f"on {fitted['family']} scenes"] * bool(fitted.get("family"))
         + [f"{fitted['body']} body"] * bool(fitted.get("body"))
     )
+    if fitted.get("cohort"):
+        where += f"{', ' if where else ''}on the {fitted['cohort']} cohort"
     return (
         f"Fitted, not predicted: the values {marked}. The policy's parameters were fitted to "
         f"the paper's figures ({targets}; fitted {where + ', ' if where else ''}"

@@ -111,7 +111,8 @@ class SurrogateParams:
         {"record": its file, "configuration": the configuration run while fitting,
         "targets": {quantity: the paper's figure} (quantities "outbound": the Outbound success
         band, "return_given_outbound": that configuration's Return given Outbound,
-        "one_way": the standalone one-way success), "family", "body": where it was fitted}."""
+        "one_way": the standalone one-way success), "family", "body", "cohort": where it was
+        fitted (the cohort rule, a `rtnav eval --cohort` value)}."""
         record = cls.load_record(path)
         prov = record.get("provenance")
         if not record["calibrated"] or not isinstance(prov, dict):
@@ -127,6 +128,8 @@ class SurrogateParams:
             "targets": targets,
             "family": prov.get("family"),
             "body": prov.get("body"),
+            # The fit ran on the cohort rtnav.evaluation.cohort.select_cohort chooses.
+            "cohort": prov.get("cohort_rule", "route_factor"),
         }
 
     @classmethod
