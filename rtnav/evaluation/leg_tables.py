@@ -4,7 +4,11 @@ table (one row per decision) from a batch's two legs.
 `infrastructure_failure` marks an episode x configuration whose Outbound or Return ended with
 protocol.END_INFRASTRUCTURE (no policy server answered a decision): it has no navigation
 outcome, metrics and reports leave it out, and a resumed run reruns its batch. A failed
-policy call is not a decision, so the decision table has no row for it."""
+policy call is not a decision, but the decision table keeps a row for it, the row's last of
+that leg: its policy_reason names the fault (REMOTE_UNREACHABLE, REMOTE_TIMEOUT,
+REMOTE_DISCONNECTED, REMOTE_SERVER_ERROR: rtnav.policies.remote.reasons), nothing was executed
+(stop False, kind STOP and chunks 0 the placeholder) and no interface decided (their reasons
+NONE, overridden False)."""
 
 from __future__ import annotations
 
@@ -119,6 +123,13 @@ LOG_FIELDS = (
 strict override correctness; belief_*: the route belief's summary (NaN on rows without one)."""
 
 
+_NO_DECISION = (
+    "chunks", "stop", "hint_shown", "hint_reason", "arbiter_reason", "overridden",
+    "stuck_reason", "verifier_reason", "follower_reason",
+)  # fmt: skip
+"""Columns of a failed policy call's row set to zero / NONE / False: nothing decided."""
+
+
 def step_columns(
     episodes: list[Episode],
     configs: list[Configuration],
@@ -137,9 +148,17 @@ def step_columns(
         ("return", ret, ep_of_row, cfg_of_row),
     ):
         d = result.logs["deciding"]
+        failed_call = result.logs.get("policy_failed")  # host policies only
+        if failed_call is not None:
+            d = d | failed_call
         t_idx, r_idx = np.nonzero(d)
         fields = LOG_FIELDS + (("features",) if "features" in result.logs else ())
         part = {k: result.logs[k][t_idx, r_idx] for k in fields}
+        if failed_call is not None:
+            f = failed_call[t_idx, r_idx]
+            for k in _NO_DECISION:
+                part[k] = np.where(f, np.zeros_like(part[k]), part[k])
+            part["kind"] = np.where(f, part["policy_kind"], part["kind"])
         part["leg"] = np.full(len(t_idx), leg)
         part["episode_id"] = np.array([episodes[eps[r]].episode_id for r in r_idx], np.int64)
         part["configuration"] = (

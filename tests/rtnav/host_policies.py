@@ -11,6 +11,7 @@ import numpy as np
 
 from rtnav.policies.actions import STOP
 from rtnav.policies.oracle_expert import OracleExpert, OracleState
+from rtnav.policies.remote.reasons import RemoteReason
 
 
 class Decision(NamedTuple):
@@ -25,7 +26,8 @@ class HostOracle:
     act on the gathered numpy sub-batch; each row's progress is kept here, reset at a leg's
     first decision (leg_step 0), as the runner resets the jittable oracle's state.
 
-    faults: (instruction text, row id, leg_step) triples whose call reports infra_failed.
+    faults: (instruction text, row id, leg_step) triples whose call reports infra_failed (with
+    reason REMOTE_TIMEOUT, as a remote policy's timed-out call).
     calls: one dict per act_host call (rows, phase, leg_step, instructions, hints, shown).
     """
 
@@ -82,7 +84,8 @@ class HostOracle:
                 self.progress[int(r)] = new_progress[i]
         kind = np.where(infra, STOP, np.asarray(action.kind)).astype(np.int32)
         chunks = np.where(infra, 0, np.asarray(action.chunks)).astype(np.int32)
-        return Decision(kind, chunks, np.zeros(len(rows), np.int32), infra)
+        reason = np.where(infra, int(RemoteReason.TIMEOUT), 0).astype(np.int32)
+        return Decision(kind, chunks, reason, infra)
 
 
 class RecordingFrames:

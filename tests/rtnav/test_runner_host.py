@@ -19,6 +19,7 @@ from rtnav.evaluation.results import RunDir
 from rtnav.evaluation.runner import Engine, RunnerConfig, run, run_batch
 from rtnav.policies.oracle_expert import OracleExpert
 from rtnav.policies.policy import OUTBOUND, RETURN
+from rtnav.policies.remote.reasons import RemoteReason, is_infrastructure
 from rtnav.protocol import END_INFRASTRUCTURE, END_NOT_STARTED
 from rtnav.reason_codes import Reason
 from rtnav.settings import EvalSettings
@@ -182,7 +183,25 @@ def test_infrastructure_failures_end_their_rows_and_resume_reruns_the_batch(
         late2 &= np.cumsum(late2) > 3
         return ~(late3 | ret3 | late2)
 
-    _equal(steps, ref_s, None, cut(ref_s))
+    # Each failed call keeps its step row, naming the fault; nothing was decided there.
+    failed_call = is_infrastructure(steps["policy_reason"])
+    assert failed_call.sum() == 2
+    assert (steps["policy_reason"][failed_call] == RemoteReason.TIMEOUT).all()
+    got = {
+        (lg, e, c)
+        for lg, e, c in zip(
+            steps["leg"][failed_call],
+            steps["episode_id"][failed_call],
+            steps["configuration"][failed_call],
+            strict=True,
+        )
+    }
+    assert got == {("outbound", e3.episode_id, "shared_outbound"),
+                   ("return", e2.episode_id, "full_oracle")}  # fmt: skip
+    assert not steps["stop"][failed_call].any() and not steps["overridden"][failed_call].any()
+    assert (steps["chunks"][failed_call] == 0).all()
+    assert (steps["arbiter_reason"][failed_call] == Reason.NONE).all()
+    _equal({k: v[~failed_call] for k, v in steps.items()}, ref_s, None, cut(ref_s))
     assert rd.clean() == {0} and rd.finished() == {0, 1} and rd.infrastructure_failures() == 3
 
     # Table I leaves the failed rows out and says how many.
