@@ -111,3 +111,54 @@ def test_toy_training_on_mujoco_c_resumes_with_its_physics(tmp_path):
     assert policy.meta.action_scale == settings.env.action_scale
     action = jax.jit(policy.apply_fn())(policy.params, np.zeros((2, 45), np.float32))
     assert action.shape == (2, 12)
+
+
+def test_replicated_state_shares_braxs_pmap_mesh():
+    """brax_compat's stand-in for jax.device_put_replicated places its copies on a mesh named
+    like brax PPO's pmap axis, so one jitted program holding a host callback (the MuJoCo C
+    task's physics) can take them beside brax's pmapped outputs; another name is refused."""
+    from brax.training.agents.ppo import train as ppo_train
+
+    from rtnav.envs.go2 import brax_compat
+
+    assert brax_compat.PMAP_AXIS == ppo_train._PMAP_AXIS_NAME
+    devices = jax.local_devices()[:1]
+    tree = {"w": np.arange(3.0, dtype=np.float32), "n": np.int32(2)}
+    copies = brax_compat._device_put_replicated(tree, devices)
+    np.testing.assert_array_equal(np.asarray(copies["w"]), tree["w"][None])
+    assert np.asarray(copies["n"]).tolist() == [2]
+    pmapped = jax.pmap(lambda t: t + 1.0, axis_name=ppo_train._PMAP_AXIS_NAME, devices=devices)(
+        copies["w"]
+    )
+
+    def with_callback(a, b):
+        shape = jax.ShapeDtypeStruct(a.shape, a.dtype)
+        return jax.pure_callback(lambda u: np.asarray(u) * 2, shape, a + b)
+
+    out = jax.jit(with_callback)(copies["w"], pmapped)
+    np.testing.assert_allclose(np.asarray(out), [[2.0, 6.0, 10.0]])
+    other = jax.pmap(lambda t: t, axis_name="other", devices=devices)(np.asarray(copies["w"]))
+    with pytest.raises(ValueError, match="mesh"):
+        jax.jit(with_callback)(other, pmapped)
+
+
+@pytest.mark.slow
+def test_mjx_toy_route_trains_from_the_command_line(tmp_path):
+    """`rtnav locomotion train --preset toy` on the MJX route: brax's PPO epoch (pmapped over
+    brax_compat's axis) runs, the curve records MJX physics and the policy loads. Slow (about
+    2.5 CPU minutes of compilation); test_replicated_state_shares_braxs_pmap_mesh checks the
+    axis by default."""
+    from typer.testing import CliRunner
+
+    from rtnav.cli.locomotion_cmd import app
+
+    run = tmp_path / "run"
+    args = ["train", "--out", str(run), "--preset", "toy", "--num-timesteps", "800"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    curve = json.loads((run / "training_curve.json").read_text())
+    assert curve["settings"]["physics"] == "mjx" and curve["segments"][0]["physics"] == "mjx"
+    steps = [p["step"] for p in curve["points"]]
+    assert steps[0] == 0 and steps[-1] >= 800
+    policy = policy_io.load_policy(run / "policy")
+    assert policy.meta.step == steps[-1] and policy.meta.obs_size == 45
