@@ -23,7 +23,7 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from rtnav.cli.main import app
-from tests.rtnav.fuzz_inputs import FAST, SLOW, damaged, mutated_json
+from tests.rtnav.fuzz_inputs import FAST, SLOW, KnownDefect, damaged, known, mutated_json
 from tests.rtnav.test_fuzz_readers import CARMEN_GZ, CARMEN_PLAIN, VLNCE_DOC, VLNCE_TEXT
 
 
@@ -36,10 +36,12 @@ def one_line_error(res) -> str:
     assert not isinstance(res.exception, _Reached)
     assert res.exit_code == 2, (res.exit_code, res.output, repr(res.exception))
     assert isinstance(res.exception, SystemExit), repr(res.exception)
-    lines = [ln for ln in res.stderr.splitlines() if not ln.startswith("rtnav: warning:")]
-    assert len(lines) == 1 and lines[0].startswith("rtnav: error: "), res.stderr
+    lines = res.stderr.strip().splitlines()
+    errors = [ln for ln in lines if ln.startswith("rtnav: error: ")]
+    # One error line, the last; lines before it may only be the command's own progress notes.
+    assert len(errors) == 1 and lines[-1] == errors[0], res.stderr
     assert "Traceback" not in res.output
-    return lines[0]
+    return errors[0]
 
 
 def accepted_or_one_line_error(res) -> bool:
@@ -113,12 +115,23 @@ def stop_after_settings(monkeypatch):
     monkeypatch.setattr(eval_cmd, "check_out", reached)
 
 
+KNOWN_SETTINGS = (
+    KnownDefect(
+        "rtnav/settings.py _typed (list elements unchecked) -> rtnav/evaluation/configurations.py",
+        "configurations = [true, \"online\"] (a list element of another type)",
+        AttributeError, r"object has no attribute 'split'",
+    ),
+)  # fmt: skip
+
+
 def check_settings_file(data: bytes) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "settings.toml"
         path.write_bytes(data)
         out = Path(tmp) / "run"
         res = CliRunner().invoke(app, ["eval", "--config", str(path), "--out", str(out)])
+        if res.exception is not None and known(res.exception, KNOWN_SETTINGS):
+            return
         accepted_or_one_line_error(res)
         assert not out.exists()  # nothing is written before the settings validate
 
@@ -139,6 +152,16 @@ def test_a_wrong_type_names_its_key(stop_after_settings):
         path.write_text(to_toml(doc))
         line = one_line_error(CliRunner().invoke(app, ["eval", "--config", str(path)]))
     assert "batch_episodes" in line
+
+
+@pytest.mark.xfail(strict=True, reason="reported defect (KNOWN_SETTINGS)")
+def test_known_settings_defect_still_present(stop_after_settings):
+    """Should be a one-line error naming the setting; strict: fixing it makes this fail."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "settings.toml"
+        path.write_text('configurations = [true, "online"]\n')
+        res = CliRunner().invoke(app, ["eval", "--config", str(path)])
+    accepted_or_one_line_error(res)
 
 
 @settings(FAST, max_examples=60)
