@@ -282,8 +282,7 @@ def open_run(out: Path, resolved: dict, resume: bool, overwrite: bool, n_batches
         kept, todo = run_dir.resume_plan(n_batches)
         if kept:
             typer.echo(
-                f"resume: keeping {len(kept)} batch(es) whose files match their checksums: "
-                f"{ranges(kept)}",
+                f"resume: keeping {len(kept)} batch(es) whose files are intact: {ranges(kept)}",
                 err=True,
             )
         unsaved = [i for i, why in todo.items() if why == "not saved"]

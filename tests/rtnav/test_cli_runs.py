@@ -135,7 +135,7 @@ def test_resume_reruns_a_damaged_batch_and_says_so(finished, config, tmp_path):
     assert "batch 1 is damaged" in _errors(rep)[0] and "--resume" in _errors(rep)[0]
     proc = _rtnav(*_eval_args(config, copy, "--resume"))
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert "resume: keeping 1 batch(es) whose files match their checksums: 0" in proc.stderr
+    assert "resume: keeping 1 batch(es) whose files are intact: 0" in proc.stderr
     assert f"resume: rerunning batch 1: steps/{entry['file']} has" in proc.stderr
     again, first = RunDir.open(copy), RunDir.open(run)
     assert again.manifest["batches"]["1"]["attempt"] == 1 and again.clean() == {0, 1}
