@@ -31,6 +31,7 @@ import math
 import os
 import re
 import tempfile
+import zlib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -281,19 +282,29 @@ def _parse_episode(obj: Any, index: int, convention: str) -> Episode:
 
 
 def read_vlnce(path: str | os.PathLike, convention: str = "habitat") -> list[Episode]:
-    """Episodes of a VLN-CE R2R file, in our frame; a malformed episode is a ValueError
-    naming its episode id and field."""
+    """Episodes of a VLN-CE R2R file, in our frame. Every error is a one-line ValueError that
+    starts with the path: an unreadable file (damaged gzip or deflate data, not UTF-8, not
+    JSON, nested deeper than the parser goes), or a malformed episode (its id and field)."""
     _check_convention(convention)
     path = Path(path)
     gz = _check_suffix(path)
     raw = path.read_bytes()
     try:
         doc = json.loads(gzip.decompress(raw) if gz else raw)
-    except (OSError, EOFError, UnicodeDecodeError, json.JSONDecodeError) as e:
+    except (OSError, EOFError, zlib.error, UnicodeDecodeError, json.JSONDecodeError) as e:
+        # zlib.error: damaged deflate data behind a valid gzip header (not an OSError).
         raise ValueError(f"{path}: not a readable JSON episode file ({e})") from None
+    except RecursionError:
+        raise ValueError(
+            f"{path}: not a readable JSON episode file (nested deeper than the JSON parser's "
+            "recursion limit)"
+        ) from None
     if not isinstance(doc, dict) or not isinstance(doc.get("episodes"), list):
         raise ValueError(f"{path}: top level must be an object with an 'episodes' list")
-    episodes = [_parse_episode(obj, k, convention) for k, obj in enumerate(doc["episodes"])]
+    try:
+        episodes = [_parse_episode(obj, k, convention) for k, obj in enumerate(doc["episodes"])]
+    except ValueError as e:
+        raise ValueError(f"{path}: {e}") from None
     ids = [ep.episode_id for ep in episodes]
     if len(set(ids)) != len(ids):
         dup = next(i for i in ids if ids.count(i) > 1)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import tomllib
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -141,6 +142,7 @@ def _plain(x):
 def _replace(obj, values: dict, where: str):
     """A copy of dataclass obj with values (nested tables recurse); unknown keys raise."""
     names = {f.name: f for f in dataclasses.fields(obj)}
+    hints = _hints(type(obj))
     changes = {}
     for key, value in values.items():
         if key not in names:
@@ -151,20 +153,67 @@ def _replace(obj, values: dict, where: str):
                 raise ValueError(f"setting {where}{key} must be a table")
             changes[key] = _replace(current, value, f"{where}{key}.")
         else:
-            changes[key] = _typed(current, value, f"{where}{key}")
+            changes[key] = _typed(current, value, f"{where}{key}", hints.get(key))
     return dataclasses.replace(obj, **changes)
 
 
-def _typed(current, value, name: str):
-    """value as the type of the default `current`; ValueError naming the setting otherwise
-    (a TOML string is never read as a bool or a number)."""
+def _hints(cls) -> dict:
+    """The field annotations of a dataclass, resolved ({} where they cannot be)."""
+    try:
+        return typing.get_type_hints(cls)
+    except Exception:  # an annotation naming what its module does not import: no hints
+        return {}
+
+
+_SCALARS = (bool, int, float, str)
+
+
+def _element_hints(hint, n: int, name: str) -> list:
+    """The annotated type of each of n list elements (None: not known), for a
+    tuple[X, ...] or tuple[X, Y] annotation; a fixed-length tuple checks the length."""
+    if typing.get_origin(hint) is not tuple:
+        return [None] * n
+    args = typing.get_args(hint)
+    if len(args) == 2 and args[1] is Ellipsis:
+        return [args[0]] * n
+    if args and args != ((),):
+        if n != len(args):
+            raise ValueError(f"setting {name} must be a list of {len(args)} values, got {n}")
+        return list(args)
+    return [None] * n
+
+
+def _sample(hint):
+    """A default-like value of an annotated type (what _typed compares against), or None."""
+    if hint in _SCALARS:
+        return hint()
+    if typing.get_origin(hint) is tuple:
+        return ()
+    return None
+
+
+def _typed(current, value, name: str, hint=None):
+    """value as the type of the default `current` (list elements each, as the field's
+    annotation `hint` or the default's elements say); ValueError naming the setting, and the
+    element, otherwise (a TOML string is never read as a bool or a number)."""
     if current is None:
+        # An optional setting (X | None) that is given must be an X.
+        given = [a for a in typing.get_args(hint) if a is not type(None)]
+        if len(given) == 1 and _sample(given[0]) is not None:
+            return _typed(_sample(given[0]), value, name, given[0])
         return value
     kind = type(current)
     if isinstance(current, tuple):
         if not isinstance(value, list | tuple):
             raise ValueError(f"setting {name} must be a list, got {value!r}")
-        return tuple(value)
+        # Each element as its annotated type, else as the default's elements are.
+        hints = _element_hints(hint, len(value), name)
+        like = [_sample(h) if h is not None else current[min(i, len(current) - 1)] if current
+                else None for i, h in enumerate(hints)]  # fmt: skip
+        return tuple(
+            _typed(c, v, f"{name}[{i}]", h)
+            for i, (c, v, h) in enumerate(zip(like, value, hints, strict=True))
+        )
     if isinstance(current, bool):
         ok = isinstance(value, bool)
     elif isinstance(current, int):
@@ -197,7 +246,11 @@ def load(path: Path | None = None, overrides: dict | None = None) -> EvalSetting
     data = {}
     if path is not None:
         try:
-            data = tomllib.loads(Path(path).read_text())
+            data = tomllib.loads(Path(path).read_bytes().decode("utf-8"))  # TOML is UTF-8
+        except UnicodeDecodeError as err:
+            raise ValueError(
+                f"{path}: not a UTF-8 text file (byte {err.start} is {err.object[err.start]:#04x})"
+            ) from None
         except tomllib.TOMLDecodeError as err:
             raise ValueError(f"{path}: not valid TOML ({err})") from None
         except OSError as err:

@@ -6,6 +6,7 @@ import copy
 import gzip
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -161,7 +162,9 @@ def broken(doc: dict, edit) -> dict:
 def test_malformed_episode_names_id_and_field(tmp_path, pool, edit, field):
     good = json.loads(write_vlnce(tmp_path / "ok.json", pool[:3]).read_text())
     (tmp_path / "bad.json").write_text(json.dumps(broken(good, edit)))
-    with pytest.raises(ValueError, match=rf"^episode 2: field '{field}'"):
+    with pytest.raises(
+        ValueError, match=rf"^{re.escape(str(tmp_path / 'bad.json'))}: episode 2: field '{field}'"
+    ):
         read_vlnce(tmp_path / "bad.json")
 
 
@@ -180,6 +183,15 @@ def test_bad_files_and_flags(tmp_path, pool):
     (tmp_path / "junk.json.gz").write_bytes(b"not gzip")
     with pytest.raises(ValueError, match="not a readable JSON episode file"):
         read_vlnce(tmp_path / "junk.json.gz")
+    # A valid gzip header before damaged deflate data (zlib's error, not an OSError).
+    data = gzip.compress(json.dumps({"episodes": []}).encode() * 20)
+    (tmp_path / "deflate.json.gz").write_bytes(data[:10] + b"\xff" * 32)
+    with pytest.raises(ValueError, match=r"deflate\.json\.gz: not a readable JSON episode file"):
+        read_vlnce(tmp_path / "deflate.json.gz")
+    deep = '{"episodes": ' + "[" * 100_000 + "]" * 100_000 + "}"
+    (tmp_path / "deep.json").write_text(deep)
+    with pytest.raises(ValueError, match=r"deep\.json: not a readable JSON .*recursion limit"):
+        read_vlnce(tmp_path / "deep.json")
     missing_id = {"episodes": [{"scene_id": "s"}]}
     (tmp_path / "noid.json").write_text(json.dumps(missing_id))
     with pytest.raises(ValueError, match=r"episode #0 \(no episode_id\): field 'episode_id'"):

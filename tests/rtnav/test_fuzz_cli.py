@@ -23,7 +23,7 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from rtnav.cli.main import app
-from tests.rtnav.fuzz_inputs import FAST, SLOW, KnownDefect, damaged, known, mutated_json
+from tests.rtnav.fuzz_inputs import FAST, SLOW, damaged, mutated_json
 from tests.rtnav.test_fuzz_readers import CARMEN_GZ, CARMEN_PLAIN, VLNCE_DOC, VLNCE_TEXT
 
 
@@ -115,23 +115,12 @@ def stop_after_settings(monkeypatch):
     monkeypatch.setattr(eval_cmd, "check_out", reached)
 
 
-KNOWN_SETTINGS = (
-    KnownDefect(
-        "rtnav/settings.py _typed (list elements unchecked) -> rtnav/evaluation/configurations.py",
-        "configurations = [true, \"online\"] (a list element of another type)",
-        AttributeError, r"object has no attribute 'split'",
-    ),
-)  # fmt: skip
-
-
 def check_settings_file(data: bytes) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "settings.toml"
         path.write_bytes(data)
         out = Path(tmp) / "run"
         res = CliRunner().invoke(app, ["eval", "--config", str(path), "--out", str(out)])
-        if res.exception is not None and known(res.exception, KNOWN_SETTINGS):
-            return
         accepted_or_one_line_error(res)
         assert not out.exists()  # nothing is written before the settings validate
 
@@ -154,14 +143,20 @@ def test_a_wrong_type_names_its_key(stop_after_settings):
     assert "batch_episodes" in line
 
 
-@pytest.mark.xfail(strict=True, reason="reported defect (KNOWN_SETTINGS)")
-def test_known_settings_defect_still_present(stop_after_settings):
-    """Should be a one-line error naming the setting; strict: fixing it makes this fail."""
+def test_a_list_element_of_another_type_names_its_key(stop_after_settings):
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "settings.toml"
         path.write_text('configurations = [true, "online"]\n')
-        res = CliRunner().invoke(app, ["eval", "--config", str(path)])
-    accepted_or_one_line_error(res)
+        line = one_line_error(CliRunner().invoke(app, ["eval", "--config", str(path)]))
+    assert "configurations[0]" in line and "True" in line
+
+
+def test_a_settings_file_that_is_not_utf8_names_the_file(stop_after_settings):
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "settings.toml"
+        path.write_bytes(b'family = "\xff"\n')
+        line = one_line_error(CliRunner().invoke(app, ["eval", "--config", str(path)]))
+    assert str(path) in line and "UTF-8" in line
 
 
 @settings(FAST, max_examples=60)
@@ -178,9 +173,6 @@ def test_settings_files_slow(stop_after_settings, data):
 
 
 # ---------------------------------------------------------------------------- episode files
-
-KNOWN_EPISODES = ("Error -3 while decompressing", "maximum recursion depth")
-"""Reported (envs/vlnce.py; see test_fuzz_readers.KNOWN_VLNCE): leak as other exceptions."""
 
 
 @pytest.fixture()
@@ -203,10 +195,8 @@ def check_episode_file(data: bytes, gz: bool) -> None:
         out = Path(tmp) / "run"
         args = ["eval", "--episodes-file", str(path), "--reliability", "heuristic"]
         res = CliRunner().invoke(app, [*args, "--out", str(out)])
-        if res.exception is not None and not isinstance(res.exception, SystemExit | _Reached):
-            if any(k in str(res.exception) for k in KNOWN_EPISODES):
-                return
-        accepted_or_one_line_error(res)
+        if not accepted_or_one_line_error(res):
+            assert str(path) in res.stderr  # the error names the file
         assert not out.exists()
 
 

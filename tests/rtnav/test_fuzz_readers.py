@@ -4,9 +4,9 @@ correct result, never another exception; a damaged run directory keeps its intac
 
 Each property runs twice: a fast derandomised profile in the default suite and a long random
 one under `pytest -m slow` (tests/rtnav/fuzz_inputs.py). Defects found in readers owned
-elsewhere are listed in KNOWN_* below (reported, each also an xfail case in
-test_known_defects_still_present, which starts failing once the defect is fixed), so these
-tests still fail on any other defect.
+elsewhere are listed in KNOWN_* below (reported, each also an xfail case of
+test_former_defects_are_one_line_errors, which starts failing once the defect is fixed), so
+these tests still fail on any other defect.
 """
 
 from __future__ import annotations
@@ -116,17 +116,6 @@ def test_carmen_damaged_slow(case):
 
 # ---------------------------------------------------------------------------- VLN-CE episodes
 
-KNOWN_VLNCE = (
-    KnownDefect(
-        "envs/vlnce.py read_vlnce", "a .json.gz whose deflate data is damaged",
-        Exception, r"^Error -?\d+ while decompressing data",
-    ),
-    KnownDefect(
-        "envs/vlnce.py read_vlnce", "JSON nested deeper than Python's recursion limit",
-        RecursionError, "maximum recursion depth",
-    ),
-)  # fmt: skip
-
 
 def _vlnce_doc() -> dict:
     from rtnav.envs.episodes import scene_episodes
@@ -150,11 +139,9 @@ def check_vlnce(data: bytes, gz: bool) -> None:
         path.write_bytes(data)
         try:
             read_vlnce(path)
-        except ValueError as err:
+        except ValueError as err:  # anything else is a defect
+            assert str(err).startswith(str(path)), err  # names the file
             assert "\n" not in str(err).strip(), err
-        except Exception as err:  # anything else is a defect unless already reported
-            if not known(err, KNOWN_VLNCE):
-                raise
 
 
 def _vlnce_inputs():
@@ -628,7 +615,7 @@ def test_vla_eval_replies_slow(data):
     check_vla_eval_reply(data)
 
 
-# ---------------------------------------------------------------------------- known defects
+# ---------------------------------------------------------------------------- former defects
 
 
 def _go2_meta_without_key(tmp: Path) -> Path:
@@ -663,19 +650,22 @@ def _vlnce_deep(tmp: Path) -> Path:
     return path
 
 
+_XFAIL = pytest.mark.xfail(strict=True, reason="reported defect of a reader owned elsewhere")
+
+
 @pytest.mark.parametrize(
     "make, read",
     [
-        (_go2_meta_without_key, "go2"),
-        (_go2_damaged_metadata, "go2"),
+        pytest.param(_go2_meta_without_key, "go2", marks=_XFAIL),
+        pytest.param(_go2_damaged_metadata, "go2", marks=_XFAIL),
         (_vlnce_bad_deflate, "vlnce"),
         (_vlnce_deep, "vlnce"),
     ],
 )
-@pytest.mark.xfail(strict=True, reason="reported defect of a reader owned elsewhere")
-def test_known_defects_still_present(tmp_path, make, read):
-    """Each should be a clean ValueError / FileNotFoundError; strict xfail: fixing one makes
-    this fail, so its KNOWN_* entry is removed with it."""
+def test_former_defects_are_one_line_errors(tmp_path, make, read):
+    """Each defect the fuzz tests found is a clean ValueError / FileNotFoundError of one line
+    that names the file or folder (a case still marked xfail is a reported defect; strict:
+    fixing it makes the case fail, so its mark and KNOWN_* entry are removed with it)."""
     path = make(tmp_path)
     if read == "go2":
         from rtnav.envs.go2.policy_io import load_policy as reader
@@ -683,7 +673,9 @@ def test_known_defects_still_present(tmp_path, make, read):
         from rtnav.envs.vlnce import read_vlnce as reader
     try:
         reader(path)
-    except (ValueError, FileNotFoundError):
+    except (ValueError, FileNotFoundError) as err:
+        assert str(path) in str(err) and "\n" not in str(err), err
         return
     except Exception as err:
         raise AssertionError(f"{type(err).__name__}: {err}") from err
+    raise AssertionError(f"{path} was read")

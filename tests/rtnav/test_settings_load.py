@@ -31,6 +31,11 @@ def _load(tmp_path, text, overrides=None):
         ('[go2]\nlevel_sensor = "false"\n', "go2.level_sensor must be bool"),
         ("episodes = true\n", "episodes must be int"),
         ("configurations = 3\n", "configurations must be a list"),
+        ('configurations = [true, "online"]\n', r"configurations\[0\] must be str, got True"),
+        ('[remote]\nservers = ["a:1", 7]\n', r"remote.servers\[1\] must be str, got 7"),
+        ("[go2]\npolicy_dir = 5\n", "go2.policy_dir must be str, got 5"),
+        ("[go2.spec]\ntrunk_size = [0.3, 0.1]\n", "go2.spec.trunk_size must be a list of 3"),
+        ('[go2.spec]\ntrunk_spheres = [[0.1, "r"]]\n', r"trunk_spheres\[0\]\[1\] must be float"),
     ],
 )
 def test_a_wrong_value_names_its_key(tmp_path, text, message):
@@ -50,6 +55,21 @@ def test_file_and_command_line_are_merged_before_validation(tmp_path):
 def test_a_missing_settings_file_is_a_one_line_error(tmp_path):
     with pytest.raises(ValueError, match="cannot read the settings file"):
         settings.load(tmp_path / "nope.toml")
+
+
+def test_list_elements_are_typed_as_annotated(tmp_path):
+    s = _load(tmp_path, "[go2.spec]\ntrunk_spheres = [[0.1, 2]]\ntrunk_size = [1, 2, 3]\n")
+    assert s.go2.spec.trunk_spheres == ((0.1, 2.0),) and s.go2.spec.trunk_size == (1.0, 2.0, 3.0)
+    assert all(type(x) is float for x in s.go2.spec.trunk_size)
+    assert _load(tmp_path, 'configurations = ["online"]\n').configurations == ("online",)
+
+
+def test_a_file_that_is_not_utf8_is_named(tmp_path):
+    path = tmp_path / "latin1.toml"
+    path.write_bytes('family = "caf\u00e9"\n'.encode("latin-1"))
+    with pytest.raises(ValueError, match="not a UTF-8 text file") as err:
+        settings.load(path)
+    assert str(err.value).startswith(str(path)) and "\n" not in str(err.value)
 
 
 def test_result_json_is_strict(tmp_path):
