@@ -104,8 +104,11 @@ class Go2Body:
             if {k: _plain(v) for k, v in dataclasses.asdict(c.spec).items()} != {
                 k: _plain(v) for k, v in trained_on.items()
             }:
+                diff = policy_io.spec_differences(trained_on, c.spec)
                 raise ValueError(
-                    "the Go2 policy was trained on a different Go2Spec than this body's"
+                    "the Go2 policy was trained on a different Go2Spec than this body's: "
+                    + "; ".join(diff[:3])
+                    + (f" (and {len(diff) - 3} more)" if len(diff) > 3 else "")
                 )
             self.policy = policy
             self.ctrl_dt = policy.meta.ctrl_dt
