@@ -45,6 +45,12 @@ PARAMS_DIR = "params"
 OBS_KEY = "state"
 CHECKSUMS_KEY = "params_sha256"  # network.json: {"params/<file>": SHA-256 hex} of every file
 DISTRIBUTIONS = ("tanh_normal", "normal")  # brax PPO's distribution types
+# flax.linen's elementwise activations (network.json names one; getattr(linen, name) builds it).
+ACTIVATIONS = (
+    "celu", "elu", "gelu", "hard_sigmoid", "hard_silu", "hard_swish", "hard_tanh", "leaky_relu",
+    "log_sigmoid", "relu", "relu6", "selu", "sigmoid", "silu", "soft_sign", "softplus", "swish",
+    "tanh",
+)  # fmt: skip
 OBS_LAYOUT = (
     "gyro[3] rad/s",
     "gravity_body[3]",
@@ -142,14 +148,6 @@ def _positive_number(v: Any, name: str) -> float:
     return float(v)
 
 
-def _activation(v: Any, name: str) -> str:
-    from flax import linen
-
-    ok = isinstance(v, str) and v.isidentifier() and callable(getattr(linen, v, None))
-    _check(ok, v, name, 'the name of a flax.linen activation (e.g. "swish")')
-    return v
-
-
 def _choice(options: tuple[str, ...]) -> Callable[[Any, str], str]:
     def check(v: Any, name: str) -> str:
         _check(v in options, v, name, f"one of {', '.join(options)}")
@@ -181,7 +179,7 @@ def _layout(v: Any, name: str) -> tuple[str, ...]:
 
 _META_CHECKS: dict[str, Callable[[Any, str], Any]] = {
     "hidden_layer_sizes": _sizes,
-    "activation": _activation,
+    "activation": _choice(ACTIVATIONS),
     "distribution": _choice(DISTRIBUTIONS),
     "normalize_observations": _flag,
     "obs_size": _positive_int,
