@@ -1,5 +1,6 @@
-"""Shared pieces of the fuzz tests: damaged bytes and JSON, the two run profiles, and the
-defects already reported in readers owned elsewhere (so a fuzz run fails on every other one).
+"""Shared pieces of the fuzz tests: damaged bytes and JSON, the two run profiles, and
+KnownDefect, how a fuzz test lists a defect reported in a reader owned elsewhere (so a fuzz
+run still fails on every other one).
 
 Profiles: FAST (the default suite, derandomised so it is the same run every time) and SLOW
 (`pytest -m slow`: many more examples, a fresh random draw each run).

@@ -3,10 +3,11 @@ clean rejection (the reader's documented error type, a ValueError for every one 
 correct result, never another exception; a damaged run directory keeps its intact batches.
 
 Each property runs twice: a fast derandomised profile in the default suite and a long random
-one under `pytest -m slow` (tests/rtnav/fuzz_inputs.py). Defects found in readers owned
-elsewhere are listed in KNOWN_* below (reported, each also an xfail case of
-test_former_defects_are_one_line_errors, which starts failing once the defect is fixed), so
-these tests still fail on any other defect.
+one under `pytest -m slow` (tests/rtnav/fuzz_inputs.py). A defect found in a reader owned
+elsewhere is listed as a fuzz_inputs.KnownDefect (reported, with a strict xfail case that
+starts failing once it is fixed), so the fuzz tests still fail on any other defect; none is
+listed now: the defects found so far are fixed and pinned by
+test_former_defects_are_one_line_errors.
 """
 
 from __future__ import annotations
@@ -22,12 +23,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, note, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rtnav.envs.lidar_logs.carmen import CarmenFormatError, read_carmen
 from rtnav.envs.lidar_logs.carmen_write import write_carmen
-from tests.rtnav.fuzz_inputs import FAST, SLOW, KnownDefect, damaged, known, mutated_json
+from tests.rtnav.fuzz_inputs import FAST, SLOW, damaged, mutated_json
 
 # ---------------------------------------------------------------------------- CARMEN logs
 
@@ -228,29 +229,6 @@ def test_reliability_checkpoint_slow(data):
     check_reliability_checkpoint(data)
 
 
-KNOWN_GO2 = (
-    KnownDefect(
-        "envs/go2/policy_io.py PolicyMeta.from_json", "network.json without a required key",
-        KeyError, "",
-    ),
-    KnownDefect(
-        "envs/go2/policy_io.py PolicyMeta.from_json",
-        "network.json with an unknown key or a wrongly typed value (a number for a list)",
-        TypeError, "",
-    ),
-    KnownDefect(
-        "envs/go2/policy_io.py PolicyMeta.from_json", "network.json whose top level is no object",
-        AttributeError, "has no attribute 'get'",
-    ),
-    KnownDefect(
-        "envs/go2/policy_io.py restore_numpy", "params/_METADATA or a params manifest damaged",
-        AttributeError, "'NoneType' object has no attribute 'tree'",
-    ),
-)  # fmt: skip
-"""Also reported, not an exception: a params file with flipped bytes can load as other
-weights (orbax keeps no checksum); the check below then fails only when the damage is read."""
-
-
 def _go2_params(policy) -> list[np.ndarray]:
     import jax
 
@@ -258,8 +236,9 @@ def _go2_params(policy) -> list[np.ndarray]:
 
 
 def check_go2_policy(data) -> None:
-    """A damaged Go2 policy folder is a ValueError / FileNotFoundError, or loads the
-    original weights."""
+    """A damaged Go2 policy folder is a one-line ValueError / FileNotFoundError naming the
+    folder or file, or loads the original weights (params are checksummed in network.json,
+    so a flipped byte in a data file never loads as other weights)."""
     from rtnav.envs.go2 import policy_io
 
     src = policy_io.bundled_policy_dir()
@@ -271,19 +250,16 @@ def check_go2_policy(data) -> None:
         try:
             loaded = policy_io.load_policy(root)
         except (ValueError, FileNotFoundError) as err:
-            assert str(err).strip(), what
+            assert str(root) in str(err) and "\n" not in str(err), (what, err)
             return
         except Exception as err:
-            if known(err, KNOWN_GO2):
-                return
             raise AssertionError(f"{what}: {type(err).__name__}: {err}") from err
     got = _go2_params(loaded)
     same = len(got) == len(want) and all(
         g.shape == w.shape and np.array_equal(g, w, equal_nan=True)
         for g, w in zip(got, want, strict=True)
     )
-    if not same:  # reported (see KNOWN_GO2): not an exception, so not refused here
-        note(f"{what} loaded other weights")
+    assert same, f"{what}: loaded other weights"
 
 
 @settings(FAST, max_examples=12)
@@ -638,6 +614,20 @@ def _go2_damaged_metadata(tmp: Path) -> Path:
     return root
 
 
+def _go2_flipped_data_byte(tmp: Path) -> Path:
+    from rtnav.envs.go2 import policy_io
+
+    root = tmp / "policy"
+    shutil.copytree(policy_io.bundled_policy_dir(), root)
+    data = max(
+        (p for p in (root / "params").rglob("*") if p.is_file()), key=lambda p: p.stat().st_size
+    )
+    flipped = bytearray(data.read_bytes())
+    flipped[len(flipped) // 2] ^= 0x10
+    data.write_bytes(bytes(flipped))
+    return root
+
+
 def _vlnce_bad_deflate(tmp: Path) -> Path:
     path = tmp / "e.json.gz"
     path.write_bytes(gzip.compress(VLNCE_TEXT)[:10] + b"\xff" * 32)
@@ -650,22 +640,19 @@ def _vlnce_deep(tmp: Path) -> Path:
     return path
 
 
-_XFAIL = pytest.mark.xfail(strict=True, reason="reported defect of a reader owned elsewhere")
-
-
 @pytest.mark.parametrize(
     "make, read",
     [
-        pytest.param(_go2_meta_without_key, "go2", marks=_XFAIL),
-        pytest.param(_go2_damaged_metadata, "go2", marks=_XFAIL),
+        (_go2_meta_without_key, "go2"),
+        (_go2_damaged_metadata, "go2"),
+        (_go2_flipped_data_byte, "go2"),
         (_vlnce_bad_deflate, "vlnce"),
         (_vlnce_deep, "vlnce"),
     ],
 )
 def test_former_defects_are_one_line_errors(tmp_path, make, read):
-    """Each defect the fuzz tests found is a clean ValueError / FileNotFoundError of one line
-    that names the file or folder (a case still marked xfail is a reported defect; strict:
-    fixing it makes the case fail, so its mark and KNOWN_* entry are removed with it)."""
+    """Each defect the fuzz tests found (and since fixed) is a clean ValueError /
+    FileNotFoundError of one line that names the file or folder."""
     path = make(tmp_path)
     if read == "go2":
         from rtnav.envs.go2.policy_io import load_policy as reader
