@@ -5,9 +5,10 @@ it out of walls while velocity actuators track the command with a first-order la
 (time constant = mass / kv). Each chunk's executed velocity carries seeded noise: a
 multiplicative gain error and an additive offset per axis, drawn once per chunk (drift).
 
-It is a STAND-IN for a legged robot: no legs, contact gait, slip or falls, and its defaults
-(lag, noise) are not a fit to a trained Go2 (`rtnav locomotion calibrate` measures such a
-fit; none is applied). `description` says so wherever results are read.
+It is a STAND-IN for a legged robot: no legs, contact gait, slip or falls. Its lag and noise
+defaults are the fit to the trained Go2's velocity response in kinematic_calibration.json
+(`rtnav locomotion calibrate --write-defaults`). `description` says so wherever results are
+read.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from mujoco import mjx
 
 from rtnav.envs import row_keys
 from rtnav.envs.bodies.body import BodyState
+from rtnav.envs.bodies.kinematic_calibration import FIT
 from rtnav.envs.scenes.scene_mjcf import SCENE_CONAFFINITY
 from rtnav.envs.world import World, default_row_batch, map_rows, row_model
 
@@ -31,15 +33,15 @@ class KinematicConfig:
     radius: float = 0.30  # m, collision radius against the scene
     base_height: float = 0.28  # m, base frame above the floor (Go2 trunk height)
     mass: float = 15.0  # kg
-    lag: float = 0.10  # s, first-order velocity tracking time constant
+    lag: float = FIT.lag  # s, first-order velocity time constant (kinematic_calibration.json)
     dt: float = 0.05  # s, physics step. The paper's 50 Hz is the Go2 policy's rate; this
-    # velocity-servo stand-in tracks the same first-order response at 20 Hz: a 25 cm chunk
-    # from rest travels 0.2009 m against 0.2005 m at 50 Hz and 0.2003 m exactly, for 2.2x
-    # less physics per chunk.
+    # velocity-servo stand-in tracks the same first-order response at 20 Hz: at the fitted
+    # lag a 25 cm chunk from rest travels 0.22502 m against 0.22501 m at 50 Hz and 0.22500 m
+    # exactly (0.2009 / 0.2005 / 0.2003 m at lag 0.10 s), for 2.2x less physics per chunk.
     chunk: float = 0.5  # s, one command chunk
-    gain_noise: float = 0.03  # relative std of executed / commanded speed, per chunk
-    lin_noise: float = 0.01  # m/s std of an additive planar velocity offset, per chunk
-    yaw_noise: float = 0.01  # rad/s std of an additive yaw-rate offset, per chunk
+    gain_noise: float = FIT.gain_noise  # relative std of executed / commanded speed, per chunk
+    lin_noise: float = FIT.lin_noise  # m/s std of a planar velocity offset per chunk (fitted)
+    yaw_noise: float = FIT.yaw_noise  # rad/s std of a yaw-rate offset per chunk (fitted)
     max_geom_pairs: int = 24  # broad phase: nearest scene boxes tested for contact
     row_batch: int | None = -1  # rows vectorised together (None: all; -1: backend default)
 
@@ -55,7 +57,7 @@ class KinematicBody:
     controller = None  # velocity servos, no walker
     description = (
         "kinematic stand-in (a planar base on velocity servos in MJX, not a legged robot; its "
-        "lag and noise are not fitted to a trained Go2)"
+        "lag and noise fitted to the trained Go2's velocity response)"
     )
 
     def __init__(self, config: KinematicConfig | None = None):

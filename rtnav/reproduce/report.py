@@ -39,7 +39,7 @@ SETUP_TEXT = {
     ),
     "kinematic": (
         "Body: the kinematic stand-in (a planar base with velocity servos and per-chunk command "
-        "noise in MuJoCo MJX, its lag and noise not fitted to a trained Go2), where the paper "
+        "noise in MuJoCo MJX, its lag and noise fitted to the trained Go2), where the paper "
         "ran a simulated Unitree Go2 with a locomotion policy; legged contact, slip and gait "
         "effects are absent from these rows."
     ),

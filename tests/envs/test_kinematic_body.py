@@ -54,8 +54,8 @@ def test_forward_and_turn_follow_first_order_lag(room_world, room_scenes, quiet_
         assert abs(moved @ np.array([-heading[1], heading[0]])) < 1e-4
     np.testing.assert_allclose(pose[1, 2] - poses[1, 2], ang, atol=2e-4)
     np.testing.assert_allclose(pose[3, 2] - poses[3, 2], -ang, atol=2e-4)
-    # The lag costs about v * tau of travel: 25 cm commanded, ~20 cm executed from rest.
-    assert 0.18 < lin < 0.22
+    # The lag costs about v * tau of travel: 25 cm commanded, 25 cm - 0.5 m/s x lag from rest.
+    assert abs(lin - (0.25 - 0.5 * cfg.lag)) < 3e-3
     assert int(np.asarray(out.contacts).sum()) == 0
 
 
