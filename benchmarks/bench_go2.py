@@ -317,6 +317,16 @@ def roundtrip_summary(folder: Path, wall_s: float | None = None) -> dict:
         wall_s = float(json.loads((folder / "wall.json").read_text())["wall_s"])
     out = {
         "run": folder.name,
+        "cohort": config.get("cohort"),
+        "seed": config.get("seed"),
+        "body_settings": (
+            {k: config["go2"][k] for k in ("controller", "chunk", "level_sensor")}
+            if config["body"] == "go2"
+            else {
+                k: config["kinematic"][k]
+                for k in ("lag", "gain_noise", "lin_noise", "yaw_noise", "dt")
+            }
+        ),  # fmt: skip
         "physics_dt_s": dt,
         "body": config["body"],
         "family": config["family"],
@@ -400,6 +410,8 @@ def run_roundtrips(args, out_dir: Path) -> dict[str, dict]:
             "--batch-episodes", str(args.roundtrip_batch), "--seed", str(args.seed),
             "--family", args.family, "--out", str(folder),
         ]  # fmt: skip
+        if args.roundtrip_cohort:
+            cmd += ["--cohort", args.roundtrip_cohort]
         print(" ".join(cmd[2:]), flush=True)
         t0 = time.perf_counter()
         subprocess.run(cmd, check=True)
@@ -438,7 +450,10 @@ def roundtrip(args, env: dict) -> dict:
         )
     for extra in args.roundtrip_steady or []:
         body, _, folder = extra.partition("=")
-        section.setdefault("larger_runs", {})[body] = roundtrip_summary(Path(folder))
+        section.setdefault("larger_runs", {})[body] = {
+            **roundtrip_summary(Path(folder)),
+            "command": args.roundtrip_steady_command,
+        }
     return section
 
 
@@ -473,6 +488,9 @@ def main() -> None:
     )
     ap.add_argument("--roundtrip-device", default=None, help="device name of --roundtrip-runs")
     ap.add_argument(
+        "--roundtrip-steady-command", default=None, help="the command of --roundtrip-steady"
+    )
+    ap.add_argument(
         "--roundtrip-command",
         default=None,
         help="the command that made --roundtrip-runs, with {body} (recorded as given)",
@@ -480,6 +498,9 @@ def main() -> None:
     ap.add_argument("--roundtrip-bodies", default="go2,kinematic")
     ap.add_argument("--roundtrip-episodes", type=int, default=8)
     ap.add_argument("--roundtrip-batch", type=int, default=8, help="episodes per batch")
+    ap.add_argument(
+        "--roundtrip-cohort", default=None, help="rtnav eval --cohort of fresh runs (default: its)"
+    )
     ap.add_argument("--roundtrip-dir", default="runs/go2_roundtrip", help="fresh runs go here")
     ap.add_argument(
         "--sim2sim",
