@@ -12,7 +12,8 @@ executed STOP (`let_through_stops`, the paper's 18 of 22), the decision figures 
 benchmarks.bench_belief (authorised fraction, override correctness, registrations per
 decision); per pair (A = the paper's rule, B = the other): the paired exact McNemar test on
 the Returns whose Outbound succeeded, with the discordant counts and a 95 % interval of the SR
-difference. The run's resolved settings and its policy are copied into the result.
+difference; the reliability model's AUROC for a bad pose on the row's Return decisions
+(reliability_figures). The run's resolved settings and its policy are copied into the result.
 """
 
 from __future__ import annotations
@@ -48,6 +49,30 @@ def row_figures(episodes: dict, steps: dict, name: str) -> dict:
         "failed_returns": lt.n_failed,
         "failures_ending_on_a_stop": lt.n_on_stop,
         **decision_figures(steps, name),
+        **reliability_figures(steps, name),
+    }
+
+
+def reliability_figures(steps: dict, name: str) -> dict:
+    """How the reliability model ranks the row's Return route estimates: AUROC of 1 - r_pose
+    for a bad pose (|bearing error| > 30 deg or |distance error| > 0.5 m against the
+    simulator's truth, train_reliability.labels), over decisions with a finite estimate."""
+    from rtnav.reliability.calibration_metrics import auroc
+    from rtnav.train_reliability.labels import labels_from_errors
+
+    sel = (steps["leg"] == "return") & (steps["configuration"] == name)
+    keys = ("bearing", "true_bearing", "distance", "true_distance", "r_pose")
+    cols = {k: np.asarray(steps[k][sel], np.float64) for k in keys}
+    ok = np.all([np.isfinite(v) for v in cols.values()], axis=0)
+    if not ok.any():
+        return {"reliability_rows": 0}
+    d = cols["bearing"][ok] - cols["true_bearing"][ok]
+    bearing_err = np.degrees(np.abs(np.angle(np.exp(1j * d))))
+    bad = labels_from_errors(bearing_err, cols["distance"][ok] - cols["true_distance"][ok])[:, 0]
+    return {
+        "reliability_rows": int(ok.sum()),
+        "bad_pose_fraction": float(bad.mean()),
+        "reliability_auroc_bad_pose": auroc(1.0 - cols["r_pose"][ok], bad),
     }
 
 

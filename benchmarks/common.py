@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import sys
@@ -38,12 +39,25 @@ def environment() -> dict:
     }
 
 
+def _strict(value):
+    """value with every non-finite float replaced by None (containers walked)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _strict(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_strict(v) for v in value]
+    return value
+
+
 def write_result(path: str | Path, result: dict) -> Path:
-    """Write result JSON atomically (temporary name, then rename)."""
+    """Write result JSON atomically (temporary name, then rename); strict JSON: a NaN or
+    infinite float (an undefined figure, e.g. an AUROC without bad rows) is written null."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(result, indent=2, sort_keys=False) + "\n")
+    text = json.dumps(_strict(result), indent=2, sort_keys=False, allow_nan=False)
+    tmp.write_text(text + "\n")
     os.replace(tmp, path)
     return path
 
