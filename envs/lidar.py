@@ -8,7 +8,9 @@ Beams are cast counter-clockwise from the sensor's +x axis (beam 0 straight ahea
 field of view is narrower than 360 deg, in which case they span [-fov/2, +fov/2]; with
 `beam_endpoint=False` they are fov/num_beams apart from -fov/2 and stop one step short of
 +fov/2, the convention of 2-D laser logs (180 beams: -90, -89, .., +89 deg; see
-`rtnav.envs.lidar_logs.sensor.sensor_config`).
+`rtnav.envs.lidar_logs.sensor.sensor_config`). `first_beam_deg` (default None: the layouts
+above) starts the beams at that angle instead, with the same spacing (fov/(num_beams - 1) with
+the endpoint below 360 deg, else fov/num_beams), for a log whose beams are not centred.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 from mujoco import mjx
 
@@ -43,6 +46,7 @@ class LidarConfig:
     z_max: float = 1.80
     row_batch: int | None = -1  # rows cast together (None: all; -1: backend default)
     beam_endpoint: bool = True  # fov < 360: last beam at +fov/2 (True) or one step short of it
+    first_beam_deg: float | None = None  # angle of beam 0 (None: -fov/2, or 0 for 360 deg)
 
     def __post_init__(self):
         if self.num_beams < 1 or self.channels < 1:
@@ -61,6 +65,10 @@ class LidarConfig:
 
 def beam_angles(cfg: LidarConfig) -> jax.Array:
     """[num_beams] azimuths in radians in the sensor frame."""
+    if cfg.first_beam_deg is not None:
+        span = cfg.num_beams - 1 if cfg.beam_endpoint and cfg.fov_deg < 360.0 else cfg.num_beams
+        deg = cfg.first_beam_deg + cfg.fov_deg / max(span, 1) * np.arange(cfg.num_beams)
+        return jnp.asarray(np.deg2rad(deg), jnp.float32)  # float64 angles, as a log's
     if cfg.fov_deg >= 360.0:
         return jnp.arange(cfg.num_beams, dtype=jnp.float32) * (2 * math.pi / cfg.num_beams)
     half = math.radians(cfg.fov_deg) / 2

@@ -59,12 +59,12 @@ def test_random_walk_grows_with_the_square_root_of_the_path():
 
 def test_recorded_odometry_used_unless_it_is_the_corrected_pose(tmp_path):
     pose = _wiggly(10)
-    same = read_carmen(write_carmen(tmp_path / "a.log", np.ones((11, 4)), pose))
+    same = read_carmen(write_carmen(tmp_path / "a.log", np.ones((11, 180)), pose))
     assert odometry_is_truth(same)
     odo, src = prior_odometry(same)
     assert src == RANDOM_WALK and not np.allclose(odo, pose)
     drifted = pose + np.array([0.5, -0.2, 0.1])
-    own = read_carmen(write_carmen(tmp_path / "b.log", np.ones((11, 4)), pose, odometry=drifted))
+    own = read_carmen(write_carmen(tmp_path / "b.log", np.ones((11, 180)), pose, odometry=drifted))
     assert not odometry_is_truth(own)
     odo, src = prior_odometry(own)
     assert src == RECORDED

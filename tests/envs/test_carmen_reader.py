@@ -1,10 +1,14 @@
-"""CARMEN reader on small logs written here: round trip, beam convention, no-returns, and
-malformed lines named by file and line."""
+"""CARMEN reader on small logs written here: round trip, beam conventions (reading count,
+ROBOTLASER1 / RAWLASER1 fields, PARAM keys, overrides, refusals), the laser's mounting offset,
+no-returns, and malformed lines named by file and line; the public logs read as before when
+RTNAV_CARMEN_DIR names their folder."""
 
 from __future__ import annotations
 
 import gzip
+import os
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,8 +20,11 @@ from rtnav.envs.lidar_logs.carmen import (
     ReaderConfig,
     read_carmen,
 )
-from rtnav.envs.lidar_logs.carmen_write import write_carmen
-from rtnav.envs.lidar_logs.sensor import scan_points
+from rtnav.envs.lidar_logs.carmen_write import LaserFields, write_carmen
+from rtnav.envs.lidar_logs.sensor import scan_points, sensor_config
+
+ANY = ReaderConfig(fov_deg=180.0)
+"""Small synthetic logs (counts no rule decides): readings spread over 180 deg."""
 
 
 def _random_log(rng, n_scans=6, beams=12):
@@ -38,7 +45,7 @@ def test_round_trip(tmp_path, suffix):
         tmp_path / f"a{suffix}", ranges, pose, odometry=odom, timestamp=ts,
         odom_pose=o_pose, odom_timestamp=o_ts, params={"robot_front_laser_max": "50"},
     )  # fmt: skip
-    log = read_carmen(path, ReaderConfig(no_return=None))
+    log = read_carmen(path, ReaderConfig(fov_deg=180.0, no_return=None))
     np.testing.assert_array_equal(log.ranges, ranges)
     np.testing.assert_array_equal(log.pose, pose)
     np.testing.assert_array_equal(log.odometry, odom)
@@ -47,7 +54,8 @@ def test_round_trip(tmp_path, suffix):
     np.testing.assert_array_equal(log.odom.pose, o_pose)
     np.testing.assert_array_equal(log.odom.timestamp, o_ts)
     assert log.valid.all() and log.no_return is None
-    assert log.skipped == {"PARAM": 1}
+    assert log.skipped == {} and log.params == {"robot_front_laser_max": "50"}
+    assert log.geometry.max_range == 50.0 and log.geometry.max_range_source == "PARAM"
     assert log.name == "a" and log.num_scans == 6 and log.num_beams == 12
     # FLASER lines sit after the comment and PARAM header lines, in file order.
     assert np.all(np.diff(log.line) > 0) and log.line[0] > 3
@@ -60,7 +68,7 @@ def test_gzip_detected_by_content(tmp_path):
     plain = write_carmen(tmp_path / "b.log", ranges, pose)
     packed = tmp_path / "b_packed.log"
     packed.write_bytes(gzip.compress(plain.read_bytes()))
-    np.testing.assert_array_equal(read_carmen(packed).ranges, read_carmen(plain).ranges)
+    np.testing.assert_array_equal(read_carmen(packed, ANY).ranges, read_carmen(plain, ANY).ranges)
 
 
 def test_beam_convention_reading_i_points_at_minus_90_plus_i_ccw(tmp_path):
@@ -102,7 +110,8 @@ def _marker_log(tmp_path, marker, count):
     r = np.full((10, 40), 3.0)
     r.flat[:count] = marker
     r[5, 7] = 0.0  # a zero reading: no return in any case
-    return write_carmen(tmp_path / "m.log", r, np.zeros((10, 3))), r
+    params = {"laser_front_laser_fov": "180", "laser_front_laser_resolution": "4.5"}
+    return write_carmen(tmp_path / "m.log", r, np.zeros((10, 3)), params=params), r
 
 
 def test_no_return_marker_detected_and_masked(tmp_path):
@@ -136,8 +145,9 @@ def test_comments_param_neff_skipped(tmp_path):
         "ODOM 1 2 0.5 0.1 0.2 0 6.0 host 6.0\n"
         "   # indented comment\n"
     )
-    log = read_carmen(path)
-    assert log.num_scans == 1 and log.skipped == {"PARAM": 1, "NEFF": 2}
+    log = read_carmen(path, ANY)
+    assert log.num_scans == 1 and log.skipped == {"NEFF": 2}
+    assert log.params == {"robot_frontlaser_offset": "0.0"} and log.geometry.offset == 0.0
     np.testing.assert_array_equal(log.odom.pose, [[1.0, 2.0, 0.5]])
     np.testing.assert_array_equal(log.odom.tv, [0.1])
     np.testing.assert_array_equal(log.line, [4])
@@ -171,7 +181,7 @@ def test_malformed_line_names_file_and_line(tmp_path, bad, reason):
 def test_empty_and_missing_logs(tmp_path):
     path = tmp_path / "empty.log"
     path.write_text("# nothing\nPARAM a b nohost 0\n")
-    with pytest.raises(CarmenFormatError, match="no FLASER records"):
+    with pytest.raises(CarmenFormatError, match="no FLASER or ROBOTLASER1 records"):
         read_carmen(path)
     with pytest.raises(FileNotFoundError):
         read_carmen(tmp_path / "absent.log")
@@ -192,8 +202,8 @@ def test_partial_last_line_is_dropped_with_a_warning(tmp_path, cut):
     cut_log = tmp_path / "cut.log"
     cut_log.write_text(_two_scan_text() + GOOD[:cut])
     with pytest.warns(CarmenPartialLineWarning, match=f"^{cut_log}:5: last line is incomplete"):
-        log = read_carmen(cut_log)
-    ref = read_carmen(whole)
+        log = read_carmen(cut_log, ANY)
+    ref = read_carmen(whole, ANY)
     assert log.partial_line == 5 and ref.partial_line is None
     np.testing.assert_array_equal(log.ranges, ref.ranges)
     np.testing.assert_array_equal(log.line, ref.line)
@@ -205,7 +215,7 @@ def test_complete_last_line_without_line_end_is_kept(tmp_path):
     path.write_text(_two_scan_text() + GOOD)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        log = read_carmen(path)
+        log = read_carmen(path, ANY)
     assert log.num_scans == 3 and log.partial_line is None
 
 
@@ -251,3 +261,245 @@ def test_corrupt_gzip_names_the_file(tmp_path):
     bad.write_bytes(bytes(data))
     with pytest.raises(CarmenFormatError, match=f"^{bad}: "):
         read_carmen(bad)
+
+
+# ---------------------------------------------------------------------------- beam conventions
+
+
+def _flat_log(tmp_path, n, name="n.log", **kw):
+    return write_carmen(tmp_path / name, np.full((2, n), 3.0), np.zeros((2, 3)), **kw)
+
+
+@pytest.mark.parametrize("n", [180, 181, 360, 361])
+def test_reading_count_decides_180_181_360_361(tmp_path, n):
+    """180 / 360: -90 deg then 180/n apart (one step short of +90); 181 / 361: -90 .. +90
+    inclusive."""
+    log = read_carmen(_flat_log(tmp_path, n))
+    if n % 2 == 0:
+        expect = -90.0 + (180.0 / n) * np.arange(n)
+    else:
+        expect = np.linspace(-90.0, 90.0, n)
+    np.testing.assert_allclose(log.angles, np.deg2rad(expect), rtol=0, atol=1e-12)
+    g = log.geometry
+    assert g.source == "reading count" and g.first_beam_deg == -90.0
+    assert g.offset == 0.0 and g.offset_source == "default" and g.max_range is None
+    assert np.isclose(g.last_beam_deg, 90.0 if n % 2 else 90.0 - 180.0 / n)
+
+
+@pytest.mark.parametrize("n", [270, 541, 1081, 12])
+def test_undecidable_count_is_refused_naming_the_options(tmp_path, n):
+    path = _flat_log(tmp_path, n)
+    with pytest.raises(CarmenFormatError) as err:
+        read_carmen(path)
+    msg = str(err.value)
+    assert msg.startswith(f"{path}: cannot decide the beam angles of {n} readings")
+    assert "\n" not in msg
+    for option in ("first_beam_deg", "beam_step_deg", "fov_deg", "inclusive", "--first-beam",
+                   "--beam-step", "--fov", "--inclusive"):  # fmt: skip
+        assert option in msg
+
+
+def test_robotlaser1_fields_give_the_angles_range_and_poses(tmp_path):
+    """A ROBOTLASER1-only log (a 1081-reading 270 deg scanner): reading i at start_angle +
+    i * angular_resolution; readings at or above maximum_range are no returns; the scans'
+    pose is the robot pose."""
+    n = 1081
+    fields = LaserFields(start_angle=-2.356194, fov=4.712389, resolution=0.004363323,
+                         maximum_range=30.0)  # fmt: skip
+    rng = np.random.default_rng(4)
+    ranges = np.round(rng.uniform(0.5, 29.0, (3, n)), 3)
+    ranges[1, 7] = 30.0
+    robot = rng.normal(0, 2, (3, 3))
+    laser = robot + np.array([0.1, 0.0, 0.0])
+    path = write_carmen(tmp_path / "r.log", ranges, robot, record="ROBOTLASER1", laser=fields,
+                        laser_pose=laser)  # fmt: skip
+    log = read_carmen(path)
+    expect = -2.356194 + 0.004363323 * np.arange(n)
+    np.testing.assert_allclose(log.angles, expect, rtol=0, atol=1e-12)
+    g = log.geometry
+    assert (g.source, g.max_range, g.max_range_source) == ("ROBOTLASER1", 30.0, "ROBOTLASER1")
+    assert log.scan_record == "ROBOTLASER1" and log.num_scans == 3
+    np.testing.assert_array_equal(log.pose, robot)
+    np.testing.assert_array_equal(log.ranges, ranges)
+    assert not log.valid[1, 7] and log.valid.sum() == ranges.size - 1
+    # An override still wins.
+    over = read_carmen(path, ReaderConfig(first_beam_deg=-135.0, beam_step_deg=0.25))
+    np.testing.assert_allclose(over.angles, np.deg2rad(-135.0 + 0.25 * np.arange(n)), atol=1e-12)
+    assert over.geometry.source == "override"
+
+
+def test_rawlaser1_fields_beside_flaser_scans(tmp_path):
+    n = 541
+    fields = LaserFields(start_angle=-np.pi * 0.75, fov=np.pi * 1.5, resolution=np.pi / 360)
+    path = _flat_log(tmp_path, n, laser=fields, rawlaser=True)
+    log = read_carmen(path)
+    assert log.scan_record == "FLASER" and log.geometry.source == "RAWLASER1"
+    assert log.skipped == {"RAWLASER1": 2}
+    np.testing.assert_allclose(
+        log.angles, -np.pi * 0.75 + np.pi / 360 * np.arange(n), rtol=0, atol=1e-12
+    )
+    assert np.isclose(log.geometry.last_beam_deg, 135.0)
+
+
+def test_robotlaser1_records_that_disagree_are_refused(tmp_path):
+    fields = LaserFields(start_angle=-np.pi / 2, fov=np.pi, resolution=np.pi / 180)
+    path = _flat_log(tmp_path, 181, record="ROBOTLASER1", laser=fields)
+    lines = path.read_text().splitlines(keepends=True)
+    k = max(i for i, ln in enumerate(lines) if ln.startswith("ROBOTLASER1"))
+    tok = lines[k].split(" ")
+    tok[4] = repr(np.pi / 181)  # another angular resolution
+    lines[k] = " ".join(tok)
+    path.write_text("".join(lines))
+    with pytest.raises(CarmenFormatError, match=f"^{path}:{k + 1}: ROBOTLASER1 laser config"):
+        read_carmen(path)
+
+
+@pytest.mark.parametrize(
+    "n, fov, res, first, step",
+    [(541, "270", "0.5", -135.0, 0.5), (540, "270", "0.5", -135.0, 0.5),
+     (101, "100", "1", -50.0, 1.0), (100, "100", "1.0", -50.0, 1.0)],
+)  # fmt: skip
+def test_param_fov_and_resolution_decide_any_count(tmp_path, n, fov, res, first, step):
+    params = {"laser_front_laser_fov": fov, "laser_front_laser_resolution": res}
+    log = read_carmen(_flat_log(tmp_path, n, params=params))
+    np.testing.assert_allclose(log.angles, np.deg2rad(first + step * np.arange(n)), atol=1e-12)
+    assert log.geometry.source == "PARAM"
+
+
+def test_param_alone_adjusts_the_count_rule_and_a_mismatch_is_refused(tmp_path):
+    log = read_carmen(_flat_log(tmp_path, 181, params={"laser_front_laser_fov": "100"}))
+    np.testing.assert_allclose(log.angles, np.deg2rad(np.linspace(-50, 50, 181)), atol=1e-12)
+    log = read_carmen(_flat_log(tmp_path, 360, params={"laser_front_laser_resolution": "0.25"}))
+    np.testing.assert_allclose(log.angles, np.deg2rad(-45 + 0.25 * np.arange(360)), atol=1e-12)
+    bad = _flat_log(tmp_path, 541, params={"laser_front_laser_fov": "180",
+                                           "laser_front_laser_resolution": "0.5"})  # fmt: skip
+    with pytest.raises(CarmenFormatError) as err:
+        read_carmen(bad)
+    msg = str(err.value)
+    assert msg.startswith(f"{bad}: PARAM laser_front_laser_fov 180 and ") and "\n" not in msg
+    assert "--beam-step" in msg
+    assert read_carmen(bad, ReaderConfig(beam_step_deg=0.5)).geometry.source == "override"
+
+
+@pytest.mark.parametrize(
+    "value, reason",
+    [("abc", "'abc' is not a number"), ("-1", "must be > 0"), ("nan", "non-finite")],
+)
+def test_bad_param_values_are_refused_with_their_line(tmp_path, value, reason):
+    path = _flat_log(tmp_path, 180, params={"robot_front_laser_max": value})
+    with pytest.raises(CarmenFormatError, match=reason) as err:
+        read_carmen(path)
+    assert str(err.value).startswith(f"{path}:3: PARAM robot_front_laser_max")
+
+
+def test_overrides(tmp_path):
+    path = _flat_log(tmp_path, 181)
+    exclusive = read_carmen(path, ReaderConfig(inclusive=False))  # 180 / 181 apart from -90
+    np.testing.assert_allclose(
+        exclusive.angles, np.deg2rad(-90 + 180 / 181 * np.arange(181)), atol=1e-12
+    )
+    moved = read_carmen(path, ReaderConfig(first_beam_deg=-80.0))  # the log's step kept
+    np.testing.assert_allclose(moved.angles, np.deg2rad(-80 + np.arange(181)), atol=1e-12)
+    wide = read_carmen(
+        _flat_log(tmp_path, 541, "w.log"), ReaderConfig(fov_deg=270.0, inclusive=True)
+    )
+    np.testing.assert_allclose(wide.angles, np.deg2rad(np.linspace(-135, 135, 541)), atol=1e-12)
+    assert {exclusive.geometry.source, moved.geometry.source, wide.geometry.source} == {"override"}
+    with pytest.raises(CarmenFormatError, match="beam step of 541 readings cannot be decided"):
+        read_carmen(_flat_log(tmp_path, 541, "w.log"), ReaderConfig(first_beam_deg=-135.0))
+    with pytest.raises(ValueError, match="beam_step_deg"):
+        ReaderConfig(beam_step_deg=0.0)
+
+
+def _room_ranges(origin: np.ndarray, heading: float, angles: np.ndarray, room) -> np.ndarray:
+    """Ranges from origin [2] at heading + angles [n] to the walls of the axis-aligned room
+    (x0, y0, x1, y1) around it."""
+    x0, y0, x1, y1 = room
+    d = np.stack([np.cos(heading + angles), np.sin(heading + angles)], axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tx = np.where(d[:, 0] > 0, (x1 - origin[0]) / d[:, 0], (x0 - origin[0]) / d[:, 0])
+        ty = np.where(d[:, 1] > 0, (y1 - origin[1]) / d[:, 1], (y0 - origin[1]) / d[:, 1])
+    return np.minimum(np.where(np.isfinite(tx) & (tx > 0), tx, np.inf),
+                      np.where(np.isfinite(ty) & (ty > 0), ty, np.inf))  # fmt: skip
+
+
+ROOM = (-3.0, -2.0, 5.0, 4.0)
+
+
+def _wall_distance(world: np.ndarray) -> np.ndarray:
+    x0, y0, x1, y1 = ROOM
+    x, y = world[..., 0], world[..., 1]
+    return np.min(np.stack([abs(x - x0), abs(x - x1), abs(y - y0), abs(y - y1)]), axis=0)
+
+
+def _to_world(pts: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    c, s = np.cos(pose[:, None, 2]), np.sin(pose[:, None, 2])
+    x, y = pts[..., 0], pts[..., 1]
+    return np.stack([pose[:, None, 0] + c * x - s * y, pose[:, None, 1] + s * x + c * y], -1)
+
+
+def _room_log(tmp_path, angles, offset=0.0, params=None):
+    pose = np.array([[0.5, 0.3, 0.4], [1.0, 1.5, -2.0], [-1.2, 0.0, 2.5]])
+    laser = pose[:, :2] + offset * np.stack([np.cos(pose[:, 2]), np.sin(pose[:, 2])], -1)
+    r = np.stack([_room_ranges(laser[i], pose[i, 2], angles, ROOM) for i in range(len(pose))])
+    return write_carmen(tmp_path / "room.log", r, pose, params=params), pose
+
+
+def test_181_readings_land_on_the_walls_only_with_the_inclusive_convention(tmp_path):
+    a = np.deg2rad(np.linspace(-90.0, 90.0, 181))  # the scanner's -90 .. +90 deg
+    path, pose = _room_log(tmp_path, a)
+    for config, on_walls in [(ReaderConfig(), True), (ReaderConfig(inclusive=False), False)]:
+        log = read_carmen(path, config)
+        pts, mask = scan_points(log, sensor_config(log, max_range=50.0))
+        assert mask.all()
+        far = _wall_distance(_to_world(pts, pose)).max()
+        assert (far < 1e-9) if on_walls else (far > 0.02), far
+
+
+def test_param_laser_offset_puts_the_points_on_the_walls(tmp_path):
+    """The laser 0.3 m ahead of the robot (PARAM robot_frontlaser_offset): scan points are in
+    the robot frame, the log's pose is the robot pose."""
+    a = np.deg2rad(-90.0 + np.arange(180))
+    path, pose = _room_log(tmp_path, a, 0.3, params={"robot_frontlaser_offset": "0.3"})
+    log = read_carmen(path)
+    g = log.geometry
+    assert (g.offset, g.offset_source) == (0.3, "PARAM")
+    cfg = sensor_config(log, max_range=50.0)
+    assert cfg.mount[:2] == (0.3, 0.0)
+    pts, _ = scan_points(log, cfg)
+    assert _wall_distance(_to_world(pts, pose)).max() < 1e-9
+    unmounted = read_carmen(path, ReaderConfig(laser_offset=0.0))
+    assert unmounted.geometry.offset_source == "override"
+    pts, _ = scan_points(unmounted, sensor_config(unmounted, max_range=50.0))
+    assert _wall_distance(_to_world(pts, pose)).max() > 0.1
+    with pytest.raises(ValueError, match="0.3 m ahead"):
+        scan_points(log, LidarConfig(num_beams=180, fov_deg=180, max_range=50.0))
+
+
+# ---------------------------------------------------------------------------- the public logs
+
+PUBLIC = os.environ.get("RTNAV_CARMEN_DIR", "")
+PUBLIC_LOGS = {"intel": (910, 81.83), "aces": (440, 50.0), "infinite-corridor": (1941, None)}
+
+
+@pytest.mark.skipif(
+    not PUBLIC or not Path(PUBLIC).is_dir(),
+    reason="set RTNAV_CARMEN_DIR to the folder of <name>-corrected.log.gz",
+)
+@pytest.mark.parametrize("name", sorted(PUBLIC_LOGS))
+def test_public_logs_read_as_before(name):
+    """Same angles as always (-90 + i deg, by the reading count), offset 0.0, no maximum
+    range, the documented markers and scan counts."""
+    path = Path(PUBLIC) / f"{name}-corrected.log.gz"
+    if not path.is_file():
+        pytest.skip(f"{path} is absent")
+    log = read_carmen(path)
+    scans, marker = PUBLIC_LOGS[name]
+    assert (log.num_scans, log.num_beams, log.no_return) == (scans, 180, marker)
+    np.testing.assert_array_equal(log.angles, np.deg2rad(-90.0 + np.arange(180.0)))
+    g = log.geometry
+    assert (g.source, g.offset, g.max_range) == ("reading count", 0.0, None)
+    pts, mask = scan_points(log, sensor_config(log, max_range=20.0))
+    a = log.angles
+    r = np.where(mask, log.ranges, 0.0)
+    np.testing.assert_array_equal(pts, np.stack([r * np.cos(a), r * np.sin(a)], -1))

@@ -1,5 +1,6 @@
-"""The simulated LiDAR under a log's sensor model: same beams as the log, and a narrow-FOV
-simulated scan written as a CARMEN log reads back beam for beam."""
+"""The simulated LiDAR under a log's sensor model: same beams as the log (whatever its
+convention: centred, inclusive, an explicit first beam, a full ring) and mount, and a
+narrow-FOV simulated scan written as a CARMEN log reads back beam for beam."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import pytest
 
 from rtnav.envs import lidar
 from rtnav.envs.lidar_logs.carmen import ReaderConfig, read_carmen
-from rtnav.envs.lidar_logs.carmen_write import write_carmen
+from rtnav.envs.lidar_logs.carmen_write import LaserFields, write_carmen
 from rtnav.envs.lidar_logs.sensor import scan_points, sensor_config
 from tests.envs.ray_reference import ray_boxes
 from tests.envs.scene_fixtures import free_poses
@@ -53,10 +54,60 @@ def test_preset_range_and_errors(tmp_path):
     cfg = sensor_config(log, max_range=10.0)
     _, mask = scan_points(log, cfg)
     assert not mask[0, 3] and mask.sum() == r.size - 1
-    with pytest.raises(ValueError, match="first beam"):
-        sensor_config(_log(tmp_path, first_beam_deg=-80.0))
     with pytest.raises(ValueError, match="beams"):
         scan_points(log, lidar.LidarConfig(num_beams=90))
+
+
+def _read(tmp_path, n, config=None, **kw):
+    path = write_carmen(tmp_path / f"g{n}.log", np.full((1, n), 4.0), np.zeros((1, 3)), **kw)
+    return read_carmen(path, config or ReaderConfig())
+
+
+ASYMMETRIC = LaserFields(start_angle=-1.2, fov=2.9, resolution=0.01)  # -1.2 .. +1.7 rad
+
+
+@pytest.mark.parametrize(
+    "n, config, kw, layout",
+    [
+        (180, ReaderConfig(), {}, (180.0, False, None)),
+        (360, ReaderConfig(), {}, (180.0, False, None)),
+        (181, ReaderConfig(), {}, (180.0, True, None)),
+        (361, ReaderConfig(), {}, (180.0, True, None)),
+        (180, ReaderConfig(first_beam_deg=-80.0), {}, (180.0, False, -80.0)),
+        (360, ReaderConfig(fov_deg=360.0), {}, (360.0, False, -180.0)),
+        (360, ReaderConfig(first_beam_deg=0.0, fov_deg=360.0), {}, (360.0, False, 0.0)),
+        (291, ReaderConfig(), dict(laser=ASYMMETRIC, rawlaser=True), None),
+    ],
+)
+def test_simulated_beams_are_the_log_beams(tmp_path, n, config, kw, layout):
+    log = _read(tmp_path, n, config, **kw)
+    cfg = sensor_config(log, max_range=20.0)
+    np.testing.assert_allclose(np.asarray(lidar.beam_angles(cfg)), log.angles, atol=1e-6)
+    if layout is not None:
+        assert (cfg.fov_deg, cfg.beam_endpoint, cfg.first_beam_deg) == layout
+
+
+def test_lidar_first_beam_field():
+    """first_beam_deg starts the beams there with the layout's spacing; None keeps it."""
+    cfg = lidar.LidarConfig(num_beams=5, fov_deg=100.0, first_beam_deg=-30.0)
+    np.testing.assert_allclose(np.degrees(lidar.beam_angles(cfg)), [-30, -5, 20, 45, 70],
+                               atol=1e-4)  # fmt: skip
+    short = lidar.LidarConfig(num_beams=4, fov_deg=100.0, beam_endpoint=False,
+                              first_beam_deg=10.0)  # fmt: skip
+    np.testing.assert_allclose(np.degrees(lidar.beam_angles(short)), [10, 35, 60, 85], atol=1e-4)
+    ring = lidar.LidarConfig(num_beams=4, first_beam_deg=-180.0)
+    np.testing.assert_allclose(np.degrees(lidar.beam_angles(ring)), [-180, -90, 0, 90], atol=1e-4)
+
+
+def test_log_offset_is_the_mount(tmp_path):
+    log = _read(
+        tmp_path, 180, ReaderConfig(no_return=None), params={"robot_frontlaser_offset": "0.25"}
+    )
+    cfg = sensor_config(log, max_range=20.0)
+    assert cfg.mount == (0.25, 0.0, lidar.LidarConfig.mount[2])
+    pts, mask = scan_points(log, cfg)
+    assert mask.all()
+    np.testing.assert_allclose(pts[0, 90], [4.25, 0.0], atol=1e-12)  # reading 90: ahead
 
 
 @pytest.fixture(scope="module")

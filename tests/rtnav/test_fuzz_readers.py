@@ -41,7 +41,8 @@ def _carmen_bytes(gz: bool) -> bytes:
     with tempfile.TemporaryDirectory() as tmp:
         path = write_carmen(
             Path(tmp) / ("a.log.gz" if gz else "a.log"), ranges, pose,
-            odom_pose=pose[::3], odom_timestamp=100.0 + np.arange(4), params={"a": "b"},
+            odom_pose=pose[::3], odom_timestamp=100.0 + np.arange(4),
+            params={"a": "b", "laser_front_laser_fov": "180", "laser_front_laser_resolution": "9"},
         )  # fmt: skip
         return path.read_bytes()
 
