@@ -14,9 +14,35 @@ from rtnav.cli.errors import user_errors
 app = typer.Typer(help="Real 2-D LiDAR logs (CARMEN .log / .log.gz).", no_args_is_help=True)
 
 NO_RETURN_HELP = "no-return threshold: 'auto' (detect the marker), 'none' or a range in metres"
+FOV = typer.Option(
+    None, help="field of view of the readings, degrees (default: the log's convention)"
+)
+FIRST_BEAM = typer.Option(None, help="angle of reading 0, degrees (default: the log's)")
+BEAM_STEP = typer.Option(None, help="angle between readings, degrees (default: the log's)")
+INCLUSIVE = typer.Option(
+    None,
+    "--inclusive/--exclusive",
+    help="the last reading at +fov/2, or one step short of it (default: the log's)",
+    show_default=False,
+)
+LASER_OFFSET = typer.Option(
+    None, help="laser's forward mounting offset, metres (default: PARAM robot_frontlaser_offset)"
+)
+LASER_MAX_RANGE = typer.Option(
+    None, help="laser's maximum range, metres: readings at or above it are no returns "
+    "(default: the log's)",
+)  # fmt: skip
 
 
-def _reader(fov: float, no_return: str):
+def _reader(
+    fov: float | None,
+    no_return: str,
+    first_beam: float | None = None,
+    beam_step: float | None = None,
+    inclusive: bool | None = None,
+    laser_offset: float | None = None,
+    laser_max_range: float | None = None,
+):
     from rtnav.envs.lidar_logs.carmen import ReaderConfig
 
     text = no_return.strip().lower()
@@ -30,7 +56,10 @@ def _reader(fov: float, no_return: str):
         except ValueError:
             msg = f"--no-return must be auto, none or a number, got {no_return!r}"
             raise ValueError(msg) from None
-    return ReaderConfig(fov_deg=fov, no_return=value)
+    return ReaderConfig(
+        fov_deg=fov, first_beam_deg=first_beam, beam_step_deg=beam_step, inclusive=inclusive,
+        laser_offset=laser_offset, laser_max_range=laser_max_range, no_return=value,
+    )  # fmt: skip
 
 
 @contextlib.contextmanager
@@ -60,15 +89,23 @@ def _num(x: float | None) -> str:
 @user_errors
 def info(
     log: Path = typer.Argument(..., help="CARMEN log (.log or .log.gz)"),
-    fov: float = typer.Option(180.0, help="field of view of the readings, degrees"),
+    fov: float = FOV,
     no_return: str = typer.Option("auto", help=NO_RETURN_HELP),
+    first_beam: float = FIRST_BEAM,
+    beam_step: float = BEAM_STEP,
+    inclusive: bool = INCLUSIVE,
+    laser_offset: float = LASER_OFFSET,
+    laser_max_range: float = LASER_MAX_RANGE,
 ) -> None:
-    """Summarise a log: scans, beams, no-return marker, clock, odometry, path length."""
+    """Summarise a log: scans, beams, no-return marker, clock, odometry, path length, and the
+    laser convention (beam angles, mounting offset, maximum range, where each came from)."""
     from rtnav.envs.lidar_logs.carmen import read_carmen
     from rtnav.envs.lidar_logs.drift import odometry_is_truth
     from rtnav.envs.lidar_logs.revisits import path_length, timestamps_usable
 
-    config = _reader(fov, no_return)
+    config = _reader(
+        fov, no_return, first_beam, beam_step, inclusive, laser_offset, laser_max_range
+    )
     with _reader_warnings():
         g = read_carmen(log, config)
     skipped = ", ".join(f"{k} {v}" for k, v in sorted(g.skipped.items())) or "none"
@@ -79,6 +116,7 @@ def info(
         f"{'usable' if timestamps_usable(g.timestamp) else 'unusable (path clock)'}; odometry "
         f"{'= corrected pose' if odometry_is_truth(g) else 'recorded'}; skipped: {skipped}"
     )
+    typer.echo(f"  laser: {g.scan_record} scans, {g.geometry.describe()}")
 
 
 LOG_MODEL = "rtnav.reliability.checkpoint:load_log_reliability"
@@ -89,8 +127,13 @@ LOG_MODEL = "rtnav.reliability.checkpoint:load_log_reliability"
 def replay(
     log: Path = typer.Argument(..., help="CARMEN log (.log or .log.gz) with corrected poses"),
     out: Path = typer.Option(Path("runs/logs"), help="directory for the summary, table, picture"),
-    fov: float = typer.Option(180.0, help="field of view of the readings, degrees"),
+    fov: float = FOV,
     no_return: str = typer.Option("auto", help=NO_RETURN_HELP),
+    first_beam: float = FIRST_BEAM,
+    beam_step: float = BEAM_STEP,
+    inclusive: bool = INCLUSIVE,
+    laser_offset: float = LASER_OFFSET,
+    laser_max_range: float = LASER_MAX_RANGE,
     max_range: float = typer.Option(20.0, help="sensor window applied to the log, metres"),
     drift_scale: float = typer.Option(
         1.0, help="multiplier of the random-walk odometry drift (0: exact prior)"
@@ -123,7 +166,11 @@ def replay(
     from rtnav.logs.replay import DEFAULT_REPLAY
 
     cfg = replace(
-        DEFAULT_REPLAY, reader=_reader(fov, no_return), max_range=max_range,
+        DEFAULT_REPLAY,
+        reader=_reader(
+            fov, no_return, first_beam, beam_step, inclusive, laser_offset, laser_max_range
+        ),
+        max_range=max_range,
         drift=DriftConfig(scale=drift_scale, seed=seed), window=window, neighbours=neighbours,
         nearest=nearest, chunk=chunk,
     )  # fmt: skip
@@ -135,11 +182,12 @@ def replay(
     for spec in model or []:
         models[spec] = load_model(spec)
     with _reader_warnings():
-        summary, _ = replay_to_dir(log, out, cfg, models, progress=progress)
+        summary, result = replay_to_dir(log, out, cfg, models, progress=progress)
     typer.echo(
         f"{summary['log']}: {summary['anchors']} anchors, clock {summary['clock']}, odometry "
         f"{summary['odometry']}; {summary['seconds']['total']:.1f} s"
     )
+    typer.echo(f"  laser: {result.laser.describe()}")
     for d, e in summary["directions"].items():
         if not e["revisits"]:
             typer.echo(f"  {d:8s} 0 revisits")

@@ -1,8 +1,9 @@
 """Replay of a real 2-D LiDAR log as a route: anchors, revisits, batched relocalisation.
 
 1. Scans: the log's returns within the replay's sensor window (`sensor_config(log,
-   max_range)`, 20 m by default as the simulated LiDAR), voxelised like anchors (0.10 m,
-   <= 512 points).
+   max_range)`, 20 m by default as the simulated LiDAR) at the log's beam angles, as points in
+   the robot frame (the laser's mounting offset added; the log's pose is the robot pose),
+   voxelised like anchors (0.10 m, <= 512 points).
 2. Odometry: `rtnav.envs.lidar_logs.drift.prior_odometry` (the log's own, or the corrected pose
 plus a
    seeded random-walk drift when the log's odometry is its corrected pose).
@@ -62,7 +63,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rtnav.envs.lidar_logs import se2
-from rtnav.envs.lidar_logs.carmen import CarmenLog, ReaderConfig, read_carmen
+from rtnav.envs.lidar_logs.carmen import CarmenLog, LaserGeometry, ReaderConfig, read_carmen
 from rtnav.envs.lidar_logs.drift import DEFAULT_DRIFT, DriftConfig, prior_odometry
 from rtnav.envs.lidar_logs.revisits import (
     DEFAULT_REVISITS,
@@ -182,7 +183,8 @@ class ReplayResult:
     the robot frame, from the relocalised belief and from the true pose (the labels' inputs);
     ref_prior_error_t / _r: [R] prior error towards the reference anchor; window_hit: [R] the
     window holds an anchor within the revisit radius of the scan (true positions);
-    features: [R, F] with feature_names.
+    features: [R, F] with feature_names; laser: the log's resolved laser convention (beam
+    angles, mounting offset, maximum range and where each came from).
     """
 
     name: str
@@ -216,6 +218,7 @@ class ReplayResult:
     features: np.ndarray
     feature_names: tuple[str, ...]
     seconds: dict[str, float]
+    laser: LaserGeometry | None = None
 
 
 # ----------------------------------------------------------------------------- scans, memory
@@ -571,4 +574,5 @@ def replay_log(
         features=out["features"].astype(np.float64), feature_names=feature_names(config.tracker),
         seconds=dict(read=t_read - t0, memory=t_mem - t_read, register=t_reg - t_mem,
                      total=time.perf_counter() - t0),
+        laser=log.geometry,
     )  # fmt: skip

@@ -8,6 +8,9 @@ and reliability diagram ("raw"), then after Platt re-calibration on the held-out
 the log ("platt": the revisits are split at their median scan into two time halves; each
 half is mapped by the fit on the other, so every row is scored out of fold).
 
+Laser: the log's resolved laser convention (`CarmenLog.geometry`: source of the beam angles,
+first / last beam and step in degrees, mounting offset and maximum range with their sources).
+
 Models: `summarise(result, models={name: model})` scores the revisit features with each
 model's `score(features, names) -> [R, 3]` (r_pose, r_bearing, r_distance), unchanged (no
 retraining: sim-to-real transfer), and reports each head against its label (pose, bearing,
@@ -139,6 +142,7 @@ def summarise(result: ReplayResult, models: Mapping[str, ReliabilityModel] | Non
             clock=result.clock,
             odometry=result.odometry_source,
             no_return=result.no_return,
+            laser=None if result.laser is None else result.laser.as_dict(),
             candidates_per_revisit=int(result.window.shape[1]) if result.window.ndim == 2 else 0,
             directions=per,
             platt=dict(
