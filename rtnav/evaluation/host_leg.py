@@ -37,7 +37,7 @@ class HostEngine(Protocol):
 
     def placed(self, name: str, fn, in_shardings: tuple, args: tuple, b: int): ...
 
-    def host_step(self, n_online: int): ...
+    def host_step(self, n_online: int, uses: tuple = ...): ...
 
 
 @dataclass(frozen=True)
@@ -109,6 +109,7 @@ def run_blocks(
     max_chunks: int,
     progress: Callable[[int], None] | None,
     context: LegContext,
+    uses: tuple = (True, (True, True)),
 ) -> tuple[Any, dict[str, np.ndarray], list[float]]:
     """The host path of a leg: per chunk pre (jit) -> act_host on the deciding rows -> post
     (jit), in blocks of runner.block_chunks chunks like the jittable path (so both end after
@@ -123,7 +124,7 @@ def run_blocks(
             f"policy {policy.name!r} needs RGB frames but the engine has no frame provider "
             "(set Engine.frames, see rtnav.evaluation.runner)"
         )
-    pre_fn, post_fn = engine.host_step(n_online)
+    pre_fn, post_fn = engine.host_step(n_online, uses)
     world, spec, rc, ro, key = args
     b = int(ro.leg_step.shape[0])
     shared, by_row = engine.rows().replicated, engine.rows().rows()

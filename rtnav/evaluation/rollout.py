@@ -24,6 +24,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from rtnav import protocol
@@ -99,8 +100,21 @@ class StepSettings:
     log_features: bool = False  # add the estimate's feature vector [B, F] to the logs
     belief: bool = True  # compile the belief tracker for online rows with rc.belief (False:
     # a run without such rows skips its compile; its rows would fall back to the paper's)
+    seed_sets: tuple[bool, bool] = (True, True)  # compile the tracker's (24-seed grid, near)
+    # tracking registrations; a set no online row uses is skipped (see leg_uses)
     interfaces: decision.InterfacesConfig = decision.DEFAULT_INTERFACES
     oracle: route_oracle.OracleTargetConfig = route_oracle.DEFAULT_ORACLE_TARGET
+
+
+def leg_uses(rc: decision.RowConfig, n_online: int) -> tuple[bool, tuple[bool, bool]]:
+    """(belief, seed_sets) of a leg's rows for StepSettings: whether any online row takes the
+    belief tracker, and whether any online row registers the 24-seed grid / the near seeds.
+    A branch no row takes is only ever skipped at run time (lax.cond on no row), so leaving it
+    out of the compile changes no result and saves its compile time."""
+    near = np.asarray(rc.tracker_rules.near_seeds)[:n_online].astype(bool)
+    belief = np.asarray(rc.belief)[:n_online].astype(bool)
+    online = np.asarray(rc.estimate)[:n_online] == ESTIMATE_ONLINE
+    return bool((belief & online).any()), (bool((~near).any()), bool(near.any()))
 
 
 def _rows(x: jax.Array, mask: jax.Array) -> jax.Array:
@@ -135,7 +149,7 @@ def _estimate(ro: Rollout, rc: decision.RowConfig, true_pose, rows, s: StepSetti
         guard = GuardConfig(thresholds=rc.thresholds[:n], mode=rc.gate[:n])
         tr_on, est_on = paper_tracker.track(
             head[0], head[1], head[2], ro.scan_pts[:n], ro.scan_mask[:n], s.tracker,
-            model=s.reliability, guard=guard, rules=rc.tracker_head(n),
+            model=s.reliability, guard=guard, rules=rc.tracker_head(n), seed_sets=s.seed_sets,
         )  # fmt: skip
         online = rc.estimate[:n] == ESTIMATE_ONLINE
         believe = online & rc.belief[:n]

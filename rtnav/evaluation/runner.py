@@ -75,6 +75,7 @@ from rtnav.evaluation.rollout import (
     LegSpec,
     Rollout,
     StepSettings,
+    leg_uses,
     make_block,
     make_host_step,
     running,
@@ -90,6 +91,9 @@ from rtnav.tracking import paper_tracker
 from rtnav.tracking.oracle import DEFAULT_ORACLE_TARGET, OracleTargetConfig
 from rtnav.tracking.paper_tracker import DEFAULT_MODEL
 from rtnav.tracking.tracker_config import TrackerConfig
+
+FULL_USES = (True, (True, True))
+"""Every tracker compiled (belief, (grid seeds, near seeds)): rollout.leg_uses narrows it."""
 
 
 @dataclass
@@ -150,7 +154,8 @@ class Engine:
             self._placed[key] = (fn, p.jit(fn, in_shardings, args, b))
         return self._placed[key][1]
 
-    def settings(self, n_online: int) -> StepSettings:
+    def settings(self, n_online: int, uses: tuple = FULL_USES) -> StepSettings:
+        """The step's static settings; uses = (belief, seed_sets), see rollout.leg_uses."""
         return StepSettings(
             lidar=self.lidar,
             protocol=self.protocol,
@@ -161,6 +166,8 @@ class Engine:
             log_features=self.log_features,
             interfaces=self.interfaces,
             oracle=self.oracle,
+            belief=uses[0],
+            seed_sets=uses[1],
         )
 
     def start(self):
@@ -171,20 +178,22 @@ class Engine:
             self._start = jax.jit(partial(_first_state, self.body, self.lidar, self.memory))
         return self._start
 
-    # Compiled functions are cached by the number of online rows only: a leg's budget and
-    # phase are data (LegSpec), so legs with the same online rows share one compile.
-    def block(self, n_online: int):
+    # Compiled functions are cached by the number of online rows and the trackers they use
+    # only: a leg's budget and phase are data (LegSpec), so such legs share one compile.
+    def block(self, n_online: int, uses: tuple = FULL_USES):
         """The jittable path's compiled block of `runner.block_chunks` chunks."""
-        if n_online not in self._blocks:
-            s = self.settings(n_online)
-            self._blocks[n_online] = make_block(self.body, self.policy, s, self.runner.block_chunks)
-        return self._blocks[n_online]
+        key = (n_online, uses)
+        if key not in self._blocks:
+            s = self.settings(n_online, uses)
+            self._blocks[key] = make_block(self.body, self.policy, s, self.runner.block_chunks)
+        return self._blocks[key]
 
-    def host_step(self, n_online: int):
+    def host_step(self, n_online: int, uses: tuple = FULL_USES):
         """The host path's (pre, post) jitted halves of a chunk (policy-independent)."""
-        if n_online not in self._host_steps:
-            self._host_steps[n_online] = make_host_step(self.body, self.settings(n_online))
-        return self._host_steps[n_online]
+        key = (n_online, uses)
+        if key not in self._host_steps:
+            self._host_steps[key] = make_host_step(self.body, self.settings(n_online, uses))
+        return self._host_steps[key]
 
 
 PATH_WIDTH = 64
@@ -267,17 +276,18 @@ def _run_leg(
     # Commit every input to the devices: jit keys its cache on commitment, and outputs come
     # back committed, so uncommitted first inputs would compile the block twice.
     leg_spec = spec
+    uses = leg_uses(rc, n_online)
     args, shardings, b = _place(engine, world, spec, rc, ro, key)
     if not engine.policy.jittable:
         ro, stacked, timings = host_leg.run_blocks(
-            engine, args, shardings, n_online, leg, max_chunks, progress, context
+            engine, args, shardings, n_online, leg, max_chunks, progress, context, uses
         )
         return _result(ro, stacked, leg_spec, timings, b)
     world, spec, rc, ro, key = args
     shared = engine.rows().replicated
     t0 = jax.device_put(jnp.int32(0), shared)
     block = engine.placed(
-        "block", engine.block(n_online), (*shardings, shared), (*args, t0), ro.leg_step.size
+        "block", engine.block(n_online, uses), (*shardings, shared), (*args, t0), ro.leg_step.size
     )
     logs: list[dict] = []
     timings: list[float] = []

@@ -265,8 +265,8 @@ class OneWayEngine(Engine):
             if getattr(self, name) is not getattr(src, name):
                 raise ValueError(f"OneWayEngine.{name} must be the source Engine's own")
 
-    def block(self, n_online: int):
-        return self.source.block(n_online)
+    def block(self, n_online: int, uses: tuple = (True, (True, True))):
+        return self.source.block(n_online, uses)
 
 
 class CohortEvaluator:

@@ -61,13 +61,16 @@ def track(
     model: ReliabilityModel = DEFAULT_MODEL,
     guard: GuardConfig = DEFAULT_GUARD,
     rules: TrackerRules | None = None,
+    seed_sets: tuple[bool, bool] = (True, True),
 ) -> tuple[TrackerState, RouteEstimate]:
-    """One Return decision for every row (jittable with config static).
+    """One Return decision for every row (jittable with config and seed_sets static).
 
     scan_pts: [B, P, 2] metres, body frame (voxelised like the anchors); scan_mask: [B, P].
     odom: the rows' dead reckoning (same odometry frame as the memory). model scores the
     features into reliabilities; guard (thresholds and mode per row) authorises promotion;
-    rules: the rows' rule switches (None: the paper's rules on every row).
+    rules: the rows' rule switches (None: the paper's rules on every row). seed_sets:
+    whether the (24-seed grid, near-seed) tracking registrations are compiled at all; pass
+    False only for a set no row uses (rules.near_seeds), whose call would be skipped anyway.
     """
     scan_pts, scan_mask = check_scan(memory, scan_pts, scan_mask)
     b = scan_pts.shape[0]
@@ -97,9 +100,16 @@ def track(
 
     # The two seed sets are separate calls so a run whose rows all use one set pays for it
     # alone; rows of a mixed run are registered by both and keep their own.
-    trk_grid = jax.lax.cond(jnp.any(active & ~near), tracking(config.grid_offsets_deg), skip, None)
-    trk_near = jax.lax.cond(
-        jnp.any(active & near), tracking(config.tracking_yaw_offsets_deg), skip, None
+    use_grid, use_near = seed_sets
+    trk_grid = (
+        jax.lax.cond(jnp.any(active & ~near), tracking(config.grid_offsets_deg), skip, None)
+        if use_grid
+        else skip(None)
+    )
+    trk_near = (
+        jax.lax.cond(jnp.any(active & near), tracking(config.tracking_yaw_offsets_deg), skip, None)
+        if use_near
+        else skip(None)
     )
     trk = cand.pick(near, trk_near, trk_grid)
     rec, in_rec = cand.register_recovery(

@@ -483,3 +483,33 @@ def test_oracle_target_progress_is_monotone():
         seen.append(int(t[0]))
     # The zero-length final segment is passed at once; walking back (x = 3.5) changes nothing.
     assert seen == [3, 3, 3, 2, 2, 1, 1, 0, 0, 0, 0]
+
+
+@pytest.mark.parametrize("ours", [False, True])
+def test_an_unused_seed_set_left_out_of_the_compile_changes_nothing(perfect, ours):
+    """seed_sets=False for the set no row uses (rollout.leg_uses) gives the same decision,
+    bit for bit, as compiling both sets; the used set cannot be left out silently."""
+    mem = jax.tree.map(jnp.asarray, perfect.memory)
+    rows, last = jnp.arange(B), mem.count - 1  # the Return starts at the route's last anchor
+    odom = odo.init_odometry(B)
+    odom = odom.replace(pose=mem.pose[rows, last])
+    state = paper_tracker.init_tracker(mem, odom, jnp.ones(B, bool))
+    pts, msk = mem.points[rows, last], mem.mask[rows, last]  # seen from that anchor
+    rules = TrackerRules.uniform(B, ours)
+    used = (not ours, ours)  # ours: the near seeds; the paper's rules: the 24-seed grid
+
+    def decide(seed_sets):
+        fn = jax.jit(
+            lambda s, m, o, p, k: paper_tracker.track(
+                s, m, o, p, k, CFG, rules=rules, seed_sets=seed_sets
+            )
+        )
+        return jax.tree.map(np.asarray, fn(state, mem, odom, pts, msk))
+
+    full, narrow = decide((True, True)), decide(used)
+    for a, b in zip(jax.tree.leaves(full), jax.tree.leaves(narrow), strict=True):
+        np.testing.assert_array_equal(a, b)
+    wrong = decide((ours, not ours))  # the used set left out: the rows' tracking finds nothing
+    leaves = zip(jax.tree.leaves(full), jax.tree.leaves(wrong), strict=True)
+    assert not all(np.array_equal(a, b) for a, b in leaves)
+    assert full[1].relocalised.sum() > wrong[1].relocalised.sum()
