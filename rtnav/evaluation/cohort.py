@@ -184,6 +184,29 @@ COHORT_FILE = "cohort.json"
 """The run directory's record of how its cohort was chosen (pilot_select's record)."""
 
 
+def outbound_walk(
+    engine,
+    scenes: dict[int, Scene],
+    seed: int,
+    size: int,
+    progress: Callable[[int], None] | None = None,
+) -> Callable[[list[Episode], int], dict[str, np.ndarray]]:
+    """pilot_select's run_outbound for `engine` (the policy and body under test): the
+    Outbound alone of a batch of at most `size` episodes on a random stream, rows keyed by
+    (seed, episode id, stream) (rtnav.evaluation.runner.run_outbound)."""
+    from rtnav.evaluation.runner import run_outbound
+
+    def walk(batch: list[Episode], stream: int) -> dict[str, np.ndarray]:
+        # A short last batch is padded with copies of its last episode (their rows are
+        # dropped) so every batch shares one compiled Outbound: each row's draws are its
+        # own, so the padding changes no other row.
+        padded = batch + [batch[-1]] * (size - len(batch))
+        cols = run_outbound(engine, padded, scenes, seed, stream, progress)
+        return {k: v[: len(batch)] for k, v in cols.items()}
+
+    return walk
+
+
 def pilot_pool(
     engine,
     family: str,
@@ -196,12 +219,11 @@ def pilot_pool(
     """The pilot-selected cohort of a run as its episode pool (rank order) and scenes.
 
     The pilot Outbounds run with `engine` (the evaluation's policy and body) in batches of
-    engine.runner.batch_episodes, rows keyed by (seed, episode id, PILOT_STREAM + j); the
-    record goes to run_dir/cohort.json. A run directory that already holds cohort.json (a
-    resumed run: its settings were checked) reuses the recorded choice instead of piloting
-    again."""
+    min(engine.runner.batch_episodes, episodes) rows, rows keyed by (seed, episode id,
+    PILOT_STREAM + j); the record goes to run_dir/cohort.json. A run directory that already
+    holds cohort.json (a resumed run: its settings were checked) reuses the recorded choice
+    instead of piloting again."""
     from rtnav.evaluation.results import write_json
-    from rtnav.evaluation.runner import run_outbound
 
     candidates = max(episodes, int(round(episodes * PAPER_CANDIDATE_RATIO)))
     pool, scenes = episode_pool(family, candidates, seed)
@@ -211,11 +233,10 @@ def pilot_pool(
         index = {int(e.episode_id): k for k, e in enumerate(pool)}
         chosen = np.array([index[int(i)] for i in ids])
     else:
-
-        def walk(batch: list[Episode], stream: int) -> dict[str, np.ndarray]:
-            return run_outbound(engine, batch, scenes, seed, stream, progress)
-
-        chosen, record = pilot_select(walk, pool, episodes, pilots, engine.runner.batch_episodes)
+        # The evaluation's first batch has this many rows: the pilot shares its compile.
+        size = min(engine.runner.batch_episodes, episodes)
+        walk = outbound_walk(engine, scenes, seed, size, progress)
+        chosen, record = pilot_select(walk, pool, episodes, pilots, size)
         record.update({"family": family, "seed": seed, "candidate_ratio": PAPER_CANDIDATE_RATIO})
         write_json(saved, record)
     cohort = [pool[i] for i in chosen]
