@@ -48,6 +48,12 @@ def reproduce_command(
         None, help="guard-threshold offsets of the sweep rows, comma-separated ('' for none)"
     ),
     config: Path = typer.Option(None, help="TOML file of run settings (see rtnav.settings)"),
+    cohort: str = typer.Option(
+        None,
+        help="how the M-cohort is chosen: selected (default: a recorded pilot Outbound of "
+        "the policy under test on the first body) or route_factor (the surrogate's private "
+        "route difficulty, the former rule)",
+    ),
 ) -> None:
     """Build the pilot pool and the M-cohort, run every configuration per body in one batched
     run (plus the standalone one-way runs), and write REPORT.md, report.html, tables.json and
@@ -65,6 +71,7 @@ def reproduce_command(
         "configurations": None if configs is None else _names(configs),
         "families": None if families is None else _names(families),
         "sweep_offsets": None if sweep is None else _floats(sweep),
+        "cohort": cohort,
     }  # fmt: skip
     study = replace(study, **{k: v for k, v in changes.items() if v is not None})
     if small and batch_episodes is None:

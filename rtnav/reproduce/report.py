@@ -56,8 +56,14 @@ SETUP_TEXT = {
     ),
     "cohort": (
         "Cohort: chosen as the paper chose M50 (the most reliable Outbounds of a "
-        "{ratio:.2f}x larger candidate pool), with the surrogate's per-route difficulty factor "
-        "standing in for a history of past runs; the pilot pool is unselected."
+        "{ratio:.2f}x larger candidate pool), by a recorded pilot Outbound of the policy under "
+        "test on the {body} body standing in for a history of past runs (cohorts.json); the "
+        "pilot pool is unselected."
+    ),
+    "cohort_route_factor": (
+        "Cohort: the candidates of a {ratio:.2f}x larger pool with the lowest surrogate "
+        "per-route difficulty factor (the former rule, the cohort the surrogate was fitted "
+        "on); the pilot pool is unselected."
     ),
     "statistics": (
         "Statistics: rates are conditional on Outbound success; 95% CIs are percentile "
@@ -65,6 +71,13 @@ SETUP_TEXT = {
         "p-values are two-sided exact McNemar tests on the paired episodes."
     ),
 }
+
+
+def _cohort_cell(family: dict, by_factor: bool) -> str:
+    if by_factor:
+        return f"{family['cohort_route_z_max']:.2f}"
+    lo, mean = family["cohort_pilot_success_min"], family["candidate_pilot_success_mean"]
+    return f"{lo:.2f} / {'-' if mean is None else f'{mean:.2f}'}"
 
 
 def _pct(x) -> str:
@@ -127,14 +140,19 @@ def _setup(doc: Document, study: dict, cohorts: dict) -> None:
             )  # fmt: skip
             doc.p(fitted_note(ran.get("fitted"), 'marked "fitted" in the tables below'))
     doc.p(SETUP_TEXT["fork"])
-    doc.p(SETUP_TEXT["cohort"].format(ratio=cfg["candidate_ratio"]))
+    by_factor = cohorts.get("cohort_rule", "route_factor") == "route_factor"
+    if by_factor:
+        doc.p(SETUP_TEXT["cohort_route_factor"].format(ratio=cfg["candidate_ratio"]))
+    else:
+        body = cohorts.get("pilot_body") or "first"
+        doc.p(SETUP_TEXT["cohort"].format(ratio=cfg["candidate_ratio"], body=body))
     doc.p(SETUP_TEXT["statistics"].format(resamples=cfg["bootstrap"]))
     fams = cohorts["families"]
+    last = "largest cohort route factor" if by_factor else "pilot success: cohort min / pool mean"
     doc.table(
-        ["family", "candidates", "cohort", "pilot", "largest cohort route factor"],
+        ["family", "candidates", "cohort", "pilot pool", last],
         [
-            [f, v["candidates"], cfg["per_family"], v.get("pilot", 0),
-             f"{v['cohort_route_z_max']:.2f}"]
+            [f, v["candidates"], cfg["per_family"], v.get("pilot", 0), _cohort_cell(v, by_factor)]
             for f, v in fams.items()
         ],
     )  # fmt: skip

@@ -28,6 +28,7 @@ from pathlib import Path
 
 from rtnav import build
 from rtnav import settings as settings_mod
+from rtnav.evaluation.cohort import outbound_walk
 from rtnav.evaluation.results import RunDir, write_json
 from rtnav.evaluation.runner import Engine, RunnerConfig, run
 from rtnav.reproduce.bodies import make_body
@@ -135,9 +136,9 @@ def run_study(
     out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
     tic = time.perf_counter()
-    cohorts = build_cohorts(config)
+    engines = {n: body_engine(s, c.body) for n, c in choices.items() if c.body is not None}
+    cohorts = _cohorts(config, out, engines, resume, log)
     timings["cohorts_s"] = time.perf_counter() - tic
-    write_json(out / COHORTS, cohorts.record)
     study = {"plan": record, "environment": environment(), "timings": timings, "runs": {}}
     write_json(out / STUDY, study)
     for name, choice in choices.items():
@@ -145,15 +146,40 @@ def run_study(
             log(f"body {name}: not available in this build ({choice.unavailable})")
             continue
         study["runs"][name] = _run_body(
-            config, resolved, s, name, choice.body, cohorts, out, resume, progress_factory, log
+            config, resolved, s, name, engines[name], cohorts, out, resume, progress_factory, log
         )
         timings.update({f"{name}_{k}": v for k, v in study["runs"][name].pop("timings").items()})
         write_json(out / STUDY, study)
     return study
 
 
-def _run_body(config, resolved, s, name, body, cohorts: StudyCohorts, out, resume, bars, log):
-    engine = body_engine(s, body)
+def _cohorts(config: StudyConfig, out: Path, engines: dict, resume: bool, log) -> StudyCohorts:
+    """The study's cohorts; a "selected" cohort's pilots are walked by the policy under test
+    on the first body of the study, and every body evaluates that cohort. A resumed study
+    reuses the choice its cohorts.json records (its plan was checked: same seeds, same
+    choice) instead of walking the pilots again."""
+    saved = out / COHORTS
+    if config.cohort == "selected" and resume and saved.exists():
+        record = json.loads(saved.read_text())
+        cohorts = build_cohorts(config, saved=record)
+        cohorts.record["pilot_body"] = record.get("pilot_body")
+        return cohorts
+    walker, pilot_body = None, next(iter(engines))
+    if config.cohort == "selected":
+        engine = engines[pilot_body]
+        log(f"cohort: pilot Outbounds of the policy under test on body {pilot_body}")
+
+        def walker(scenes, seed):
+            return outbound_walk(engine, scenes, seed, config.batch_size)
+
+    cohorts = build_cohorts(config, walker)
+    if config.cohort == "selected":
+        cohorts.record["pilot_body"] = pilot_body
+    write_json(saved, cohorts.record)
+    return cohorts
+
+
+def _run_body(config, resolved, s, name, engine, cohorts: StudyCohorts, out, resume, bars, log):
     main_dir, oneway_dir = run_dirs(out, name)
     oneway_cfg = resolve_one(config.oneway_configuration)
     oneway_eps = cohorts.reverse + cohorts.pilot

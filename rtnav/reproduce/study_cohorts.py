@@ -4,10 +4,13 @@ chosen from a larger candidate pool for Outbound reliability (M50 was 50 of 264 
 Per scene family f (index i in the plan): candidates come from rtnav.evaluation.episode_pool's
 procedural pool with pool seed `seed * 100 + i` and the pilot from an unselected pool with seed
 `seed * 100 + 50 + i` (distinct scene seeds, pool_seed * 10000 + k, across every pool). The
-cohort is the `per_family` candidates with the lowest surrogate route factor
-(rtnav.evaluation.cohort: the
-surrogate's analogue of a route's historical Outbound reliability), easiest first, as
-`rtnav.evaluation.cohort.select_cohort` chooses them. Families are interleaved (one episode of each
+cohort is, by default (`StudyConfig.cohort = "selected"`), the `per_family` candidates whose
+pilot Outbounds the policy under test walked best, as the paper chose M50 by observed Outbound
+history (`rtnav.evaluation.cohort.pilot_select`: pilot j of a candidate on random stream
+PILOT_STREAM + j, rows keyed by the family's pool seed and the candidate's id; the record keeps
+every candidate's pilots). `"route_factor"` keeps the former rule by name: the candidates with
+the lowest surrogate route factor, easiest first (the cohort the surrogate was fitted on).
+Families are interleaved (one episode of each
 in turn) so every batch holds every family and all batches share one compiled shape.
 
 Episode ids are renumbered over the study (cohort 0, 2, 4, ...; the pilot after it; reverse
@@ -20,6 +23,7 @@ from __future__ import annotations
 import math
 import multiprocessing
 import os
+from collections.abc import Callable
 from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass, replace
 
@@ -29,6 +33,7 @@ import numpy as np
 
 from rtnav.envs.episodes import Episode
 from rtnav.envs.scenes.scene import Scene
+from rtnav.evaluation.cohort import pilot_select
 from rtnav.evaluation.episode_pool import EPISODES_PER_SCENE
 from rtnav.policies import path_geometry as pg
 from rtnav.policies.surrogate import SurrogateConfig, route_factor_z
@@ -134,27 +139,73 @@ def _describe(e: Episode, source: Episode, seed: int, z: float | None) -> dict:
     }
 
 
-def _pools(config: StudyConfig, executor):
-    """Per family: the chosen candidates and the pilot as (episode, pool seed, route factor)
-    lists, the family's record, and the scenes the chosen and pilot episodes use."""
-    per_fam, n_cand = config.per_family, config.candidates_per_family
+Walker = Callable[[dict[int, Scene], int], Callable[[list[Episode], int], dict]]
+"""walker(scenes, seed) -> pilot_select's run_outbound for a family's candidates: the policy
+under test's Outbound of a batch on a random stream, rows keyed by (seed, episode id, stream)
+(rtnav.evaluation.cohort.outbound_walk with the study's engine bound)."""
+
+
+def _choose(config: StudyConfig, pool, pool_scenes, seed_c: int, walker, saved: dict | None):
+    """(chosen pool indices [per_family] in rank order, route factor per chosen episode or
+    None, the family record's entries) by the plan's cohort rule; `saved`: the family's
+    entries of an earlier cohorts.json of the same plan, whose choice is kept."""
+    per_fam = config.per_family
+    if config.cohort == "route_factor":
+        z = route_z(pool)
+        chosen = np.argsort(z, kind="stable")[:per_fam]
+        return (
+            chosen,
+            [float(z[j]) for j in chosen],
+            {
+                "rule": "lowest surrogate route factor",
+                "candidate_route_z": [float(v) for v in z],
+                "cohort_route_z_max": float(z[chosen].max()),
+                "candidate_route_z_mean": float(z.mean()),
+            },
+        )
+    if saved is not None:
+        keep = (
+            "rule",
+            "pilot_outbounds",
+            "cohort_pilot_success_min",
+            "candidate_pilot_success_mean",
+        )
+        return np.asarray(saved["chosen"], int), [None] * per_fam, {k: saved[k] for k in keep}
+    if walker is None:
+        raise ValueError("a selected cohort needs the policy under test to walk its pilots")
+    walk = walker(pool_scenes, seed_c)
+    chosen, record = pilot_select(walk, pool, per_fam, config.cohort_pilots, config.batch_size)
+    return (
+        chosen,
+        [None] * len(chosen),
+        {
+            "rule": record["rule"],
+            "pilot_outbounds": record,
+            "cohort_pilot_success_min": record["chosen_success_rate_min"],
+            "candidate_pilot_success_mean": record["candidates_success_rate_mean"],
+        },
+    )
+
+
+def _pools(config: StudyConfig, executor, walker: Walker | None = None, saved: dict | None = None):
+    """Per family: the chosen candidates and the pilot as (episode, pool seed, route factor
+    or None) lists, the family's record, and the scenes the chosen and pilot episodes use."""
+    n_cand = config.candidates_per_family
     n_pilot = config.pilot_size // len(config.families)
     chosen_by_family, pilot_by_family, families = [], [], {}
     scenes: dict[int, Scene] = {}
     for i, family in enumerate(config.families):
         seed_c = pool_seed(config.seed, i, pilot=False)
         pool, pool_scenes = candidate_pool(family, n_cand, seed_c, executor)
-        z = route_z(pool)
-        chosen = np.argsort(z, kind="stable")[:per_fam]
-        chosen_by_family.append([(pool[j], seed_c, float(z[j])) for j in chosen])
+        mine = None if saved is None else saved["families"][family]
+        chosen, zs, how = _choose(config, pool, pool_scenes, seed_c, walker, mine)
+        chosen_by_family.append([(pool[j], seed_c, z) for j, z in zip(chosen, zs, strict=True)])
         scenes.update({pool[j].scene_seed: pool_scenes[pool[j].scene_seed] for j in chosen})
         fam = {
             "candidate_pool_seed": seed_c,
             "candidates": n_cand,
             "chosen": [int(j) for j in chosen],
-            "candidate_route_z": [float(v) for v in z],
-            "cohort_route_z_max": float(z[chosen].max()),
-            "candidate_route_z_mean": float(z.mean()),
+            **how,
         }
         if n_pilot:
             seed_p = pool_seed(config.seed, i, pilot=True)
@@ -172,8 +223,12 @@ def default_workers(scenes: int) -> int:
     return max(1, min(os.cpu_count() or 1, 16, math.ceil(scenes / 16)))
 
 
-def build_cohorts(config: StudyConfig) -> StudyCohorts:
-    """The pilot pool and the M-cohort of every family of the plan (module docstring)."""
+def build_cohorts(
+    config: StudyConfig, walker: Walker | None = None, saved: dict | None = None
+) -> StudyCohorts:
+    """The pilot pool and the M-cohort of every family of the plan (module docstring);
+    walker walks the candidates' pilot Outbounds (needed by the "selected" rule unless
+    `saved`, an earlier cohorts.json of the same plan, already holds the choice)."""
     n_pilot = config.pilot_size // len(config.families)
     scenes_needed = (
         len(config.families) * (config.candidates_per_family + n_pilot) / EPISODES_PER_SCENE
@@ -181,7 +236,9 @@ def build_cohorts(config: StudyConfig) -> StudyCohorts:
     workers = config.workers or default_workers(int(scenes_needed))
     executor = pool_executor(workers)
     try:
-        chosen_by_family, pilot_by_family, families, scenes = _pools(config, executor)
+        chosen_by_family, pilot_by_family, families, scenes = _pools(
+            config, executor, walker, saved
+        )
     finally:
         if executor is not None:
             executor.shutdown()
@@ -190,7 +247,13 @@ def build_cohorts(config: StudyConfig) -> StudyCohorts:
     cohort = _renumber([e for e, _, _ in cohort_src], 0)
     pilot = _renumber([e for e, _, _ in pilot_src], len(cohort))
     record = {
-        "method": "lowest surrogate route factor of candidates_per_family candidates per family",
+        "method": (
+            "lowest surrogate route factor of candidates_per_family candidates per family"
+            if config.cohort == "route_factor"
+            else "the most pilot Outbound successes of the policy under test among "
+            "candidates_per_family candidates per family (rtnav.evaluation.cohort.pilot_select)"
+        ),
+        "cohort_rule": config.cohort,
         "families": families,
         "cohort": [
             _describe(e, s, sd, z) for e, (s, sd, z) in zip(cohort, cohort_src, strict=True)

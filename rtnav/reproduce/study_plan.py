@@ -38,6 +38,9 @@ FAMILIES: tuple[str, ...] = ("office", "aliased", "degenerate", "cluttered")
 CANDIDATE_RATIO = 264 / 50  # M50 was chosen from 264 candidates
 PILOT_RATIO = 38 / 50  # the paper's pilot pool had 38 episodes beside M50
 
+COHORT_RULES: tuple[str, ...] = ("selected", "route_factor")
+"""How the M-cohort is chosen from its candidates (StudyConfig.cohort)."""
+
 SWEEP_OFFSETS: tuple[float, ...] = (-0.3, 0.15)
 """Guard-threshold sweep: offsets added to all three paper thresholds (0.70/0.68/0.74), each a
 `online@p/b/d` row of the same run; the paper's point is the `online` row itself and `no_gate`
@@ -67,6 +70,10 @@ class StudyConfig:
     arbiter_online: str = "online"
     trajectory_pair: tuple[str, str] = ("language_only", "oracle_hint")
     workers: int | None = None  # candidate-pool processes (None: from the pool size)
+    cohort: str = "selected"  # "selected": a pilot Outbound of the policy under test chooses
+    # the cohort (rtnav.evaluation.cohort.pilot_select); "route_factor": the surrogate's
+    # private route difficulty, the former rule (the cohort the surrogate was fitted on)
+    cohort_pilots: int = 1  # pilot Outbounds per candidate ("selected")
 
     def __post_init__(self) -> None:
         if not self.families:
@@ -82,6 +89,12 @@ class StudyConfig:
             raise ValueError(f"candidate_ratio must be >= 1, got {self.candidate_ratio}")
         if self.pilot_ratio < 0:
             raise ValueError(f"pilot_ratio must be >= 0, got {self.pilot_ratio}")
+        if self.cohort not in COHORT_RULES:
+            raise ValueError(
+                f"unknown cohort rule {self.cohort!r}; choose from {', '.join(COHORT_RULES)}"
+            )
+        if self.cohort_pilots < 1:
+            raise ValueError(f"cohort_pilots must be >= 1, got {self.cohort_pilots}")
         if len(set(self.configurations)) != len(self.configurations):
             raise ValueError("a configuration is listed twice")
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import json
 from dataclasses import replace
 
 import numpy as np
@@ -54,9 +55,52 @@ def test_candidate_pool_is_episode_pool_and_route_z_the_cohort_factor():
     np.testing.assert_allclose(z[[0, 5]], [episode_route_z(ref[i]) for i in (0, 5)], rtol=1e-6)
 
 
+def _fake_walker(calls):
+    """Pilot Outbounds that succeed on pool ids divisible by 4 (ids are 0, 2, 4, 6: pool
+    positions 0 and 2), the others ending 1 m + id away; calls records (seed, batch size)."""
+
+    def walker(scenes, seed):
+        def walk(batch, stream):
+            calls.append((seed, len(batch), stream))
+            ids = np.array([e.episode_id for e in batch])
+            return {
+                "episode_id": ids,
+                "success": ids % 4 == 0,
+                "distance": 1.0 + ids,
+                "infrastructure_failure": np.zeros(len(ids), bool),
+            }
+
+        return walk
+
+    return walker
+
+
+def test_a_selected_cohort_is_the_policy_pilots_best_and_is_kept_on_resume():
+    c = study_plan.StudyConfig(families=("office", "aliased"), episodes=4, batch_episodes=4,
+                               candidate_ratio=2.0, pilot_ratio=0.5, workers=1)  # fmt: skip
+    assert c.cohort == "selected"
+    with pytest.raises(ValueError, match="policy under test"):
+        study_cohorts.build_cohorts(c)
+    calls = []
+    got = study_cohorts.build_cohorts(c, _fake_walker(calls))
+    # one pilot batch per family, keyed by the family's own pool seed
+    assert sorted(s for s, _, _ in calls) == [study_cohorts.pool_seed(0, i, False) for i in (0, 1)]
+    for fam in ("office", "aliased"):
+        rec = got.record["families"][fam]
+        assert rec["chosen"] == [0, 2]  # the two pilot successes, in rank order
+        assert rec["pilot_outbounds"]["chosen_episode_ids"] == [0, 4]
+        assert rec["cohort_pilot_success_min"] == 1.0 and "candidate_route_z" not in rec
+    assert all(e["route_z"] is None for e in got.record["cohort"])
+    again = study_cohorts.build_cohorts(c, saved=json.loads(json.dumps(got.record)))
+    assert again.cohort == got.cohort and again.record["families"] == got.record["families"]
+    with pytest.raises(ValueError, match="unknown cohort rule"):
+        study_plan.StudyConfig(cohort="hazard")
+
+
 def test_cohorts_are_interleaved_renumbered_and_recorded():
     c = study_plan.StudyConfig(families=("office", "aliased"), episodes=4, batch_episodes=4,
-                         candidate_ratio=2.0, pilot_ratio=0.5, workers=1)  # fmt: skip
+                         candidate_ratio=2.0, pilot_ratio=0.5, workers=1,
+                         cohort="route_factor")  # fmt: skip
     got = study_cohorts.build_cohorts(c)
     assert [e.family for e in got.cohort] == ["office", "aliased"] * 2
     assert [e.episode_id for e in got.cohort] == [0, 2, 4, 6]
@@ -105,7 +149,8 @@ def test_document_renders_tables_and_embeds_figures(tmp_path):
 @pytest.mark.parametrize(
     ("args", "message"),
     [(["--body", "legs"], "unknown body"), (["--episodes", "1"], "number of families"),
-     (["--sweep", "a"], "--sweep"), (["--policy", "vla"], "unknown policy")],
+     (["--sweep", "a"], "--sweep"), (["--policy", "vla"], "unknown policy"),
+     (["--cohort", "hazard"], "unknown cohort rule")],
 )  # fmt: skip
 def test_command_line_errors(tmp_path, args, message):
     app = typer.Typer()
