@@ -8,7 +8,8 @@
         --out benchmarks/results/paper_rules_ab_cpu.json
 
 Per row: Outbound count, SR and AR of the Return given Outbound, failures that ended on an
-executed STOP (`let_through_stops`, the paper's 18 of 22), the decision figures of
+executed STOP (`let_through_stops`, the paper's 18 of 22) and the verifier's reason on each
+one's last Return decision (which rule let the STOP through), the decision figures of
 benchmarks.bench_belief (authorised fraction, override correctness, registrations per
 decision); per pair (A = the paper's rule, B = the other): the paired exact McNemar test on
 the Returns whose Outbound succeeded, with the discordant counts and a 95 % interval of the SR
@@ -48,9 +49,37 @@ def row_figures(episodes: dict, steps: dict, name: str) -> dict:
         "successes": row["successes"],
         "failed_returns": lt.n_failed,
         "failures_ending_on_a_stop": lt.n_on_stop,
+        "failures_ending_on_a_stop_by_verifier_reason": stop_reasons(episodes, steps, name),
         **decision_figures(steps, name),
         **reliability_figures(steps, name),
     }
+
+
+def stop_reasons(episodes: dict, steps: dict, name: str) -> dict[str, int]:
+    """The verifier's reason (name) on the last Return decision of each of the row's failed
+    Returns that ended on a STOP (Outbound succeeded, no infrastructure failure)."""
+    from rtnav.protocol import END_STOP
+    from rtnav.reason_codes import Reason
+
+    sel = episodes["configuration"] == name
+    failed = (
+        sel
+        & episodes["outbound_success"].astype(bool)
+        & ~episodes["return_success"].astype(bool)
+        & ~episodes["infrastructure_failure"].astype(bool)
+        & (episodes["return_end_reason"] == END_STOP)
+    )
+    wanted = set(episodes["episode_id"][failed].tolist())
+    rows = (steps["leg"] == "return") & (steps["configuration"] == name)
+    ids, t, reason = steps["episode_id"][rows], steps["t"][rows], steps["verifier_reason"][rows]
+    last: dict = {}
+    for e, tt, r in zip(ids.tolist(), t.tolist(), reason.tolist(), strict=True):
+        if e in wanted and (e not in last or tt >= last[e][0]):
+            last[e] = (tt, r)
+    counts: dict[str, int] = {}
+    for _, r in last.values():
+        counts[Reason(int(r)).name] = counts.get(Reason(int(r)).name, 0) + 1
+    return dict(sorted(counts.items()))
 
 
 def reliability_figures(steps: dict, name: str) -> dict:
