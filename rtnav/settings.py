@@ -196,6 +196,8 @@ def _typed(current, value, name: str, hint=None):
     """value as the type of the default `current` (list elements each, as the field's
     annotation `hint` or the default's elements say); ValueError naming the setting, and the
     element, otherwise (a TOML string is never read as a bool or a number)."""
+    if value is None and type(None) in typing.get_args(hint):
+        return None  # an optional setting left unset (a settings dict, never TOML, holds None)
     if current is None:
         # An optional setting (X | None) that is given must be an X.
         given = [a for a in typing.get_args(hint) if a is not type(None)]

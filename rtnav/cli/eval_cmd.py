@@ -137,6 +137,13 @@ def eval_command(
 
         s = replace(s, runner=replace(s.runner, batch_episodes=batch_episodes))
     chosen = resolve(list(s.configurations))
+    if episodes_file is None:  # the pilot cohort builds the pool after the run directory opens
+        from rtnav.envs.scenes.generate import FAMILIES
+
+        if s.family not in FAMILIES:
+            raise ValueError(
+                f"unknown scene family {s.family!r}; choose from {', '.join(FAMILIES)}"
+            )
     check_out(out, resume, overwrite)  # before anything is built: a wrong --out fails at once
     if s.policy == "remote":
         remote_config(s)  # bad endpoints fail here, before the episode pool is built

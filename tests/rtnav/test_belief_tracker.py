@@ -56,11 +56,15 @@ def test_belief_guard_authorises_by_the_belief_alone():
 
 
 def test_online_belief_configuration_rows():
-    configs = configurations.resolve("online,online_belief")
+    configs = configurations.resolve("online_ours,online_belief")
     assert [c.belief for c in configs] == [False, True]
     on, bel = configs
-    # Same interfaces and thresholds as the paper's online row; only the estimate, the
-    # arbiter's turn dead band and the stuck recovery (full Oracle's: none) differ.
+    # Both run the project's rules (the ours preset), as does no paper row.
+    assert configurations.preset_of(on) == configurations.preset_of(bel) == "ours"
+    paper = configurations.resolve("online")[0]
+    assert configurations.preset_of(paper) == "paper"
+    # Same interfaces and thresholds as the online row under the project's rules; only the
+    # estimate, the arbiter's turn dead band and the stuck recovery (full Oracle's: none) differ.
     assert bel.turn_margin_deg > 0 and on.turn_margin_deg == 0
     assert on.stuck_recovery and not bel.stuck_recovery
     assert bel.stuck_recovery == configurations.BUILTIN["full_oracle"].stuck_recovery

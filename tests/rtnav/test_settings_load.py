@@ -83,3 +83,13 @@ def test_result_json_is_strict(tmp_path):
 
     back = json.loads(path.read_text(), parse_constant=refuse)
     assert back == {"sr": None, "rows": [1.0, None, 0.5], "n": 3}
+
+
+def test_resolved_settings_load_back_unchanged():
+    """A run's resolved settings (to_dict, what config.json and a Ray worker's spec hold) load
+    back to the same settings, optional settings left unset (None) included."""
+    from rtnav import settings as settings_mod
+
+    s = settings_mod.EvalSettings()
+    assert s.lidar.first_beam_deg is None  # an optional setting the dict holds as None
+    assert settings_mod.load(None, s.to_dict()) == s
