@@ -485,7 +485,8 @@ def test_oracle_target_progress_is_monotone():
     assert seen == [3, 3, 3, 2, 2, 1, 1, 0, 0, 0, 0]
 
 
-@pytest.mark.parametrize("ours", [False, True])
+# The paper's 24-seed grid compiles slowest; its case runs with the slow tests.
+@pytest.mark.parametrize("ours", [pytest.param(False, marks=pytest.mark.slow), True])
 def test_an_unused_seed_set_left_out_of_the_compile_changes_nothing(perfect, ours):
     """seed_sets=False for the set no row uses (rollout.leg_uses) gives the same decision,
     bit for bit, as compiling both sets; the used set cannot be left out silently."""
