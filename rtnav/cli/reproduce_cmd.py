@@ -41,7 +41,7 @@ def reproduce_command(
         None, help="episodes per batch (default 128; --small: the whole cohort)"
     ),
     configs: str = typer.Option(
-        None, help="Table I configurations, comma-separated (default: the study's eight)"
+        None, help="Table I configurations, comma-separated (default: the study's nine)"
     ),
     families: str = typer.Option(None, help="scene families (default: all four)"),
     sweep: str = typer.Option(

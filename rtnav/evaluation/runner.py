@@ -503,10 +503,14 @@ def run(
     )
     bar = progress_factory(total=len(todo) * per_batch) if progress_factory else None
     for k, i in enumerate(todo):
+        tic = time.perf_counter()
         eps, steps = run_batch(
             engine, batches[i], scenes, configs, i, progress=bar.update if bar else None
         )
-        out.commit_batch(i, eps, steps, {"episodes": len(batches[i])})
+        # The batch's wall time stays in the manifest, so a run spread over several resumed
+        # sessions still adds up its cost (compilation falls in each session's first batch).
+        info = {"episodes": len(batches[i]), "seconds": round(time.perf_counter() - tic, 3)}
+        out.commit_batch(i, eps, steps, info)
         if bar:  # legs that end early leave part of the batch's chunk allowance unused
             bar.n = (k + 1) * per_batch
             bar.refresh()

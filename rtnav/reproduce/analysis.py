@@ -21,7 +21,7 @@ import pyarrow.parquet as pq
 from rtnav.evaluation.configurations import ESTIMATE_NONE, ESTIMATE_ONLINE
 from rtnav.evaluation.results import write_json
 from rtnav.reliability.guard import PAPER_THRESHOLDS
-from rtnav.reproduce import bootstrap, decision_tables, tables
+from rtnav.reproduce import bootstrap, decision_tables, findings, tables
 from rtnav.reproduce import paper_figures as paper
 from rtnav.reproduce.study import COHORTS, STUDY
 
@@ -66,6 +66,26 @@ def jsonable(x):
     return x
 
 
+def stand_ins(study: dict, body: str) -> dict:
+    """What ran for a body of the study (rtnav.build.stand_ins, recorded in study.json); for a
+    study recorded before that, rebuilt from its policy name and reliability model name."""
+    run = study["runs"][body]
+    if "stand_ins" in run:
+        return run["stand_ins"]
+    policy = study["plan"]["settings"]["policy"]
+    fitted = None
+    if policy == "surrogate":
+        from rtnav.policies.surrogate_params import SurrogateParams
+
+        fitted = SurrogateParams.fitted_to()
+    return {
+        "policy": {"name": policy, "description": policy},
+        "body": {"name": body, "controller": None, "description": body},
+        "reliability_model": {"name": run.get("reliability_model"), "source": "not recorded"},
+        "fitted": fitted,
+    }
+
+
 def analyse_body(out: Path, study: dict, cohorts: dict, body: str) -> BodyData:
     """The tables of one body's runs (module docstring)."""
     plan, cfg = study["plan"], study["plan"]["study"]
@@ -88,6 +108,7 @@ def analyse_body(out: Path, study: dict, cohorts: dict, body: str) -> BodyData:
         "oneway": tables.oneway(o, oneway, cfg["oneway_configuration"], pilot_ids, w, w_pilot),
         "failures": tables.failures(o),
         "contrasts": tables.contrasts(o, [(c.a, c.b) for c in paper.CONTRASTS], w),
+        "plan_contrasts": tables.contrasts(o, findings.plan_pairs(), w),
     }
     arbitrating = [n for n in o.names if by_name[n]["arbiter"]]
     online = [n for n in o.names if by_name[n]["estimate"] == ESTIMATE_ONLINE]
@@ -98,6 +119,7 @@ def analyse_body(out: Path, study: dict, cohorts: dict, body: str) -> BodyData:
     result["sweep"] = _sweep(steps, episodes, plan, cfg, w)
     pair = tuple(cfg["trajectory_pair"])
     result["trajectories"] = decision_tables.trajectory_picks(steps, o, pair)
+    result["findings"] = findings.evaluate(result, stand_ins(study, body).get("fitted"))
     result["memory_configurations"] = [
         n for n in o.names if by_name[n]["estimate"] != ESTIMATE_NONE
     ]

@@ -7,13 +7,15 @@ ran, they are no claims about results."""
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 from rtnav.evaluation.table1 import FITTED_LABELS, fitted_cells, fitted_note
 from rtnav.reproduce import figures
 from rtnav.reproduce import paper_figures as paper
-from rtnav.reproduce.analysis import analyse, jsonable
+from rtnav.reproduce.analysis import analyse, jsonable, stand_ins
 from rtnav.reproduce.document import Document, to_html, to_markdown
+from rtnav.reproduce.findings import PROJECT_CONTRASTS
 from rtnav.reproduce.reading import reading
 from rtnav.reproduce.study import COHORTS, STUDY
 
@@ -98,26 +100,6 @@ def _num(x, fmt: str = "{:.2f}") -> str:
 
 def _paper(x, fmt: str = "{:.1f}") -> str:
     return "-" if x is None else fmt.format(x)
-
-
-def stand_ins(study: dict, body: str) -> dict:
-    """What ran for a body of the study (rtnav.build.stand_ins, recorded in study.json); for a
-    study recorded before that, rebuilt from its policy name and reliability model name."""
-    run = study["runs"][body]
-    if "stand_ins" in run:
-        return run["stand_ins"]
-    policy = study["plan"]["settings"]["policy"]
-    fitted = None
-    if policy == "surrogate":
-        from rtnav.policies.surrogate_params import SurrogateParams
-
-        fitted = SurrogateParams.fitted_to()
-    return {
-        "policy": {"name": policy, "description": policy},
-        "body": {"name": body, "controller": None, "description": body},
-        "reliability_model": {"name": run.get("reliability_model"), "source": "not recorded"},
-        "fitted": fitted,
-    }
 
 
 def _setup(doc: Document, study: dict, cohorts: dict) -> None:
@@ -240,6 +222,54 @@ def _table_one(doc: Document, t: dict, plan: dict, body: str, fitted: dict | Non
     doc.h(f"Paired contrasts quoted in the paper ({paper.CONTRASTS_SOURCE})", 3)
     doc.table(["contrast", "pairs (ours / paper)", "SR a % (ours / paper)",
                "SR b % (ours / paper)", "p (ours / paper)"], rows)  # fmt: skip
+
+
+def _signed(x) -> str:
+    return "-" if x is None or not math.isfinite(x) else f"{100 * x:+.1f}"
+
+
+def _findings(doc: Document, t: dict, body: str) -> None:
+    """The pre-registered findings (docs/study_plan.md) and their verdicts, then the project's
+    rows against online and full Oracle."""
+    doc.h(f"Pre-registered findings ({body} body)", 3)
+    doc.p(
+        "Each of the paper's findings as the rule fixed before the study ran "
+        "(rtnav.reproduce.findings; docs/study_plan.md): the paper's sign of the paired Return "
+        "SR difference b - a, and p < 0.05 where the paper's own test was significant. "
+        '"fitted": every value compared was a fit target of the policy, so agreement is by '
+        'construction; "anchored on a fitted row": one side is a fitted value.'
+    )
+    rows = []
+    for f in t.get("findings", []):
+        if f["key"] == "ladder_termination":
+            measured = (
+                f"AR - SR {_signed(f.get('deficit_a'))} -> {_signed(f.get('deficit_b'))} points"
+            )
+        elif f["key"] == "continuous_deficit":
+            measured = (
+                f"standalone {_pct(f.get('standalone_sr'))}% vs Return "
+                f"{_pct(f.get('return_sr'))}% on {f.get('pairs', 0)} routes, Return - standalone "
+                f"{_signed(None if f.get('deficit') is None else -f['deficit'])} points, "
+                f"p = {_p(f.get('p'))}"
+            )
+        else:
+            measured = (
+                f"{_pct(f.get('sr_a'))}% -> {_pct(f.get('sr_b'))}% (n = {f.get('pairs', 0)}), "
+                f"{_signed(f.get('delta'))} points{_ci(f.get('delta_ci'))}, p = {_p(f.get('p'))}"
+            )
+        verdict = f["verdict"] + (" (anchored on a fitted row)" if f["anchored_on_fitted"] else "")
+        rows.append([f["title"], f"{f['a']} -> {f['b']}", f["paper"], measured, verdict])
+    doc.table(["finding", "rows", "paper", "this study", "verdict"], rows)
+    wanted = set(PROJECT_CONTRASTS)
+    project = [c for c in t.get("plan_contrasts", []) if (c["a"], c["b"]) in wanted and c["ran"]]
+    if project:
+        doc.p("The project's rows on the same episodes (reported, not judged):")
+        doc.table(
+            ["a", "b", "pairs", "SR a %", "SR b %", "b - a, points [95% CI]", "p"],
+            [[c["a"], c["b"], c["pairs"], _pct(c["sr_a"]), _pct(c["sr_b"]),
+              _signed(c["sr_b"] - c["sr_a"]) + _ci(c["delta_ci"]), _p(c["p"])]
+             for c in project],
+        )  # fmt: skip
 
 
 def _oneway(doc: Document, t: dict, body: str, fitted: dict | None) -> None:
@@ -435,7 +465,22 @@ _CAPTIONS = {
 }
 
 
-def _environment(doc: Document, study: dict) -> None:
+def _batch_cost(out: Path, study: dict) -> list[list]:
+    """Per body and run: finished batches, their episodes and the sum of their recorded wall
+    times ("-" when a batch predates the record)."""
+    rows = []
+    for body, run in study["runs"].items():
+        for label, folder in run["dirs"].items():
+            path = out / folder / "manifest.json"
+            batches = json.loads(path.read_text())["batches"] if path.exists() else {}
+            secs = [b.get("seconds") for b in batches.values()]
+            total = f"{sum(secs):.1f}" if secs and None not in secs else "-"
+            eps = sum(int(b.get("episodes", 0)) for b in batches.values())
+            rows.append([body, label, len(batches), eps, total])
+    return rows
+
+
+def _environment(doc: Document, study: dict, out: Path) -> None:
     env = study["environment"]
     doc.h("Environment")
     doc.p(
@@ -445,7 +490,21 @@ def _environment(doc: Document, study: dict) -> None:
         f"started {env['utc']}."
     )
     doc.table(["package", "version"], [[k, v or "-"] for k, v in env["versions"].items()])
-    doc.table(["phase", "wall s"], [[k, f"{v:.1f}"] for k, v in study["timings"].items()])
+    sessions = study.get("sessions") or [{"environment": env, "timings": study["timings"]}]
+    doc.p(
+        "Cost: each session's phases (a resumed study runs in several sessions; a session cut "
+        "off mid-run records none for that run), then every finished batch's wall time from the "
+        "run manifests (compilation falls in each session's first batch)."
+    )
+    doc.table(
+        ["session", "device", "phase", "wall s"],
+        [
+            [k + 1, (s.get("environment") or {}).get("device_kind", "-"), phase, f"{v:.1f}"]
+            for k, s in enumerate(sessions)
+            for phase, v in s["timings"].items()
+        ],
+    )
+    doc.table(["body", "run", "batches", "episodes", "batch wall s (sum)"], _batch_cost(out, study))
     doc.h("Resolved configuration", 3)
     doc.pre(json.dumps(study["plan"], indent=1, sort_keys=True))
 
@@ -472,6 +531,7 @@ def build_report(out: Path) -> dict[str, Path]:
         for fact in reading(t, plan["study"]["arbiter_online"], fitted):
             doc.p("- " + fact)
         _table_one(doc, t, plan, body, fitted)
+        _findings(doc, t, body)
         _oneway(doc, t, body, fitted)
         _failures(doc, t, body)
         _arbiter(doc, t, body)
@@ -488,7 +548,7 @@ def build_report(out: Path) -> dict[str, Path]:
         if body not in study["runs"]:
             doc.h(f"Results: {body} body")
             doc.p(f"No rows: the {body} body is {NOT_AVAILABLE} ({v['unavailable']}).")
-    _environment(doc, study)
+    _environment(doc, study, out)
     (out / REPORT_MD).write_text(to_markdown(doc, out) + "\n")
     (out / REPORT_HTML).write_text(to_html(doc) + "\n")
     written.update(report_md=out / REPORT_MD, report_html=out / REPORT_HTML)

@@ -26,6 +26,8 @@ from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 from rtnav import build
 from rtnav import settings as settings_mod
 from rtnav.evaluation.cohort import outbound_walk
@@ -38,6 +40,7 @@ from rtnav.reproduce.study_plan import Resolved, StudyConfig, resolve_one, resol
 
 STUDY = "study.json"
 COHORTS = "cohorts.json"
+PILOTS_PARTIAL = "pilots.partial.json"  # the pilot batches of a cohort being chosen
 # EvalSettings keys that `rtnav eval` uses and a study replaces by its own plan.
 _EVAL_ONLY = ("family", "episodes", "configurations", "cohort")
 
@@ -135,11 +138,19 @@ def run_study(
     _check_out(out, record, resume)
     out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
+    env = environment()
+    # Each session of a resumed study keeps its own environment and phase times; the plan is
+    # on disk before the pilots walk, so a study killed while piloting resumes only as itself.
+    sessions = _previous_sessions(out) if resume else []
+    sessions.append({"environment": env, "timings": timings})
+    study = {
+        "plan": record, "environment": env, "timings": timings, "sessions": sessions, "runs": {}
+    }  # fmt: skip
+    write_json(out / STUDY, study)
     tic = time.perf_counter()
     engines = {n: body_engine(s, c.body) for n, c in choices.items() if c.body is not None}
     cohorts = _cohorts(config, out, engines, resume, log)
     timings["cohorts_s"] = time.perf_counter() - tic
-    study = {"plan": record, "environment": environment(), "timings": timings, "runs": {}}
     write_json(out / STUDY, study)
     for name, choice in choices.items():
         if choice.body is None:
@@ -151,6 +162,18 @@ def run_study(
         timings.update({f"{name}_{k}": v for k, v in study["runs"][name].pop("timings").items()})
         write_json(out / STUDY, study)
     return study
+
+
+def _previous_sessions(out: Path) -> list[dict]:
+    """The sessions an earlier study.json in `out` recorded (one, from its environment and
+    timings, for a study written before sessions were kept; none without a study.json)."""
+    path = out / STUDY
+    if not path.exists():
+        return []
+    old = json.loads(path.read_text())
+    if "sessions" in old:
+        return list(old["sessions"])
+    return [{"environment": old.get("environment"), "timings": old.get("timings", {})}]
 
 
 def _cohorts(config: StudyConfig, out: Path, engines: dict, resume: bool, log) -> StudyCohorts:
@@ -169,13 +192,29 @@ def _cohorts(config: StudyConfig, out: Path, engines: dict, resume: bool, log) -
         engine = engines[pilot_body]
         log(f"cohort: pilot Outbounds of the policy under test on body {pilot_body}")
 
+        partial = out / PILOTS_PARTIAL
+        cache = json.loads(partial.read_text()) if resume and partial.exists() else {}
+
         def walker(scenes, seed):
-            return outbound_walk(engine, scenes, seed, config.batch_size)
+            walk = outbound_walk(engine, scenes, seed, config.batch_size)
+
+            def cached(batch, stream):
+                # Each pilot batch is saved as it finishes, so a study killed while piloting
+                # resumes where it stopped (a batch's rows depend only on what they are).
+                key = f"{seed}:{stream}:{batch[0].episode_id}:{len(batch)}"
+                if key not in cache:
+                    cols = walk(batch, stream)
+                    cache[key] = {k: np.asarray(v).tolist() for k, v in cols.items()}
+                    write_json(partial, cache)
+                return {k: np.asarray(v) for k, v in cache[key].items()}
+
+            return cached
 
     cohorts = build_cohorts(config, walker)
     if config.cohort == "selected":
         cohorts.record["pilot_body"] = pilot_body
     write_json(saved, cohorts.record)
+    (out / PILOTS_PARTIAL).unlink(missing_ok=True)
     return cohorts
 
 

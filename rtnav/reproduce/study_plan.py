@@ -21,6 +21,7 @@ STUDY_CONFIGURATIONS: tuple[str, ...] = (
     "full_oracle",
     "online",
     "online_belief",
+    "online_ours",
     "geometry_only",
     "no_gate",
 )
@@ -30,6 +31,7 @@ COMPARE_WITH: dict[str, str] = {
     # Paired McNemar partner of a row when it is not the preceding row (the paper compares
     # geometry-only with online; the online variants are read against the online row).
     "online_belief": "online",
+    "online_ours": "online",
     "geometry_only": "online",
     "no_gate": "online",
 }

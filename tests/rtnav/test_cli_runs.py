@@ -128,6 +128,7 @@ def test_resume_reruns_a_damaged_batch_and_says_so(finished, config, tmp_path):
     run, _ = finished
     copy = _copy(run, tmp_path)
     entry = json.loads((copy / "manifest.json").read_text())["batches"]["1"]
+    assert entry["episodes"] >= 1 and entry["seconds"] > 0  # the batch's wall time is kept
     damaged = copy / "steps" / entry["file"]
     damaged.write_bytes(damaged.read_bytes()[:-16])
     rep = _rtnav("report", str(copy))

@@ -97,6 +97,50 @@ def test_a_selected_cohort_is_the_policy_pilots_best_and_is_kept_on_resume():
         study_plan.StudyConfig(cohort="hazard")
 
 
+def _fake_outbound_walk(calls, fail_at=None):
+    """rtnav.evaluation.cohort.outbound_walk's stand-in: _fake_walker's pilots; the call
+    numbered fail_at (1-based) raises, as a study killed mid-pilot."""
+
+    def outbound_walk(engine, scenes, seed, size):
+        inner = _fake_walker([])(scenes, seed)
+
+        def walk(batch, stream):
+            calls.append(batch[0].episode_id)
+            if fail_at is not None and len(calls) == fail_at:
+                raise RuntimeError("killed")
+            return inner(batch, stream)
+
+        return walk
+
+    return outbound_walk
+
+
+def test_pilots_killed_midway_resume_from_their_saved_batches(tmp_path, monkeypatch):
+    from rtnav.reproduce import study
+
+    c = study_plan.StudyConfig(families=("office", "aliased"), episodes=4, batch_episodes=2,
+                               candidate_ratio=2.0, pilot_ratio=0.5, workers=1)  # fmt: skip
+    engines = {"kinematic": None}  # the stand-in walk never touches the engine
+    whole = []
+    monkeypatch.setattr(study, "outbound_walk", _fake_outbound_walk(whole))
+    (tmp_path / "whole").mkdir()
+    ref = study._cohorts(c, tmp_path / "whole", engines, False, lambda _: None)
+    assert len(whole) == 4  # 4 candidates per family, batches of 2
+    out = tmp_path / "killed"
+    out.mkdir()
+    first = []
+    monkeypatch.setattr(study, "outbound_walk", _fake_outbound_walk(first, fail_at=3))
+    with pytest.raises(RuntimeError, match="killed"):
+        study._cohorts(c, out, engines, False, lambda _: None)
+    assert len(json.loads((out / study.PILOTS_PARTIAL).read_text())) == 2
+    again = []
+    monkeypatch.setattr(study, "outbound_walk", _fake_outbound_walk(again))
+    got = study._cohorts(c, out, engines, True, lambda _: None)
+    assert again == whole[2:]  # only the batches not saved are walked again
+    assert got.record == ref.record and got.cohort == ref.cohort
+    assert not (out / study.PILOTS_PARTIAL).exists()
+
+
 def test_cohorts_are_interleaved_renumbered_and_recorded():
     c = study_plan.StudyConfig(families=("office", "aliased"), episodes=4, batch_episodes=4,
                          candidate_ratio=2.0, pilot_ratio=0.5, workers=1,
