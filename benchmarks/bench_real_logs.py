@@ -11,6 +11,11 @@ success within 0.3 m / 5 deg, error quantiles, the relocalisation confidence's A
 ECE and reliability diagram, raw and Platt re-calibrated on the held-out time half, the
 reliability models' heads) and a picture; every scale of --drift-scales gets a short row
 (the prior's quality decides much of the outcome, so the sweep is part of the result).
+The relocalisation rule is the replay's default (`rtnav.tracking.relocalisation`: place
+recognition + the prior's nearest anchors, the scan onto anchor submaps, the agreement
+confidence); the former rule (the prior's 28 nearest, anchors onto the scan, the tracker's
+confidence) is replayed beside it at each scale of --former-scales on the same logs and drift
+seeds, the A/B of the result ("former_sweep", and "former_summary" at the headline scale).
 Models: the heuristic stand-in always (labelled as such), plus each --model
 'module:attribute[:argument]' (e.g. a trained model's loader and its checkpoint path), by
 default the bundled ones (BUNDLED).
@@ -31,6 +36,7 @@ from rtnav.logs.outputs import config_dict, load_model
 from rtnav.logs.replay import DEFAULT_REPLAY, replay_log
 from rtnav.logs.summary import summarise
 from rtnav.reliability.guard import HeuristicReliability
+from rtnav.tracking.relocalisation import FORMER_RELOCALISATION
 
 LOGS = ("intel", "aces", "infinite-corridor")
 BUNDLED = (
@@ -55,24 +61,34 @@ def _sweep_row(summary: dict, scale: float, seconds: float) -> dict:
     return row
 
 
+def _met(value, floor: float) -> dict:
+    return dict(value=value, met=None if value is None else value >= floor)
+
+
 def _targets(logs: dict, models: list[str], headline: float) -> dict:
-    """The issue's targets at the headline drift, and the same-direction figure per drift."""
-    intel = logs.get("intel", {}).get("summary")
+    """The issue's targets per log: same-direction success >= 0.99 at drift x1 and >= 0.95 at
+    x2, reverse >= 0.50 at x1 (intel, aces), the relocalisation confidence's AUROC (bad vs good
+    relocalisation, all revisits) >= 0.85 at the headline drift, and each model's bearing
+    AUROC there."""
     out = {}
-    if intel:
-        same = intel["directions"]["same"]["success_rate"]
-        by_scale = {
-            str(r["drift_scale"]): r["same"]["success_rate"] for r in logs["intel"]["sweep"]
-        }
-        out["intel_same_direction_success_ge_0.90"] = dict(
-            value=same, met=same >= 0.9, drift_scale=headline, by_drift_scale=by_scale
-        )
-        out["intel_reverse_success"] = dict(value=intel["directions"]["reverse"]["success_rate"])
-        for name in models:
-            auc = intel["directions"]["all"]["models"][name]["bearing"]["raw"]["auroc"]
-            out[f"intel_{name}_bearing_auroc_ge_0.85"] = dict(value=auc, met=auc >= 0.85)
-    if not models:
-        out["learned_model_bearing_auroc_ge_0.85"] = "not measured: no trained model given"
+    for name, entry in logs.items():
+        by_scale = {r["drift_scale"]: r for r in entry["sweep"]}
+        for scale, floor in ((1.0, 0.99), (2.0, 0.95)):
+            if scale in by_scale:
+                out[f"{name}_same_success_x{scale:g}_ge_{floor}"] = _met(
+                    by_scale[scale]["same"]["success_rate"], floor
+                )
+        if 1.0 in by_scale and name in ("intel", "aces"):
+            out[f"{name}_reverse_success_x1_ge_0.5"] = _met(
+                by_scale[1.0]["reverse"]["success_rate"], 0.5
+            )
+        summary = entry.get("summary")
+        if summary:
+            auc = summary["directions"]["all"]["confidence"]["raw"]["auroc"]
+            out[f"{name}_confidence_auroc_x{headline:g}_ge_0.85"] = _met(auc, 0.85)
+            for m in models:
+                auc = summary["directions"]["all"]["models"][m]["bearing"]["raw"]["auroc"]
+                out[f"{name}_{m}_bearing_auroc_x{headline:g}_ge_0.85"] = _met(auc, 0.85)
     return out
 
 
@@ -102,6 +118,10 @@ def main() -> None:
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/real_logs.json"))
     ap.add_argument("--figures", default=str(ROOT / "benchmarks/results/real_logs"))
     ap.add_argument("--progress", action="store_true")
+    ap.add_argument(
+        "--former-scales", default="1,2",
+        help="drift scales replayed with the former rule too (the A/B; empty: none)",
+    )  # fmt: skip
     ap.add_argument("--window", default=DEFAULT_REPLAY.window, help="nearest or sequence")
     ap.add_argument(
         "--nearest", type=int, default=DEFAULT_REPLAY.nearest, help="candidates of nearest"
@@ -109,6 +129,7 @@ def main() -> None:
     args = ap.parse_args()
     enable_compilation_cache()
     scales = sorted({float(s) for s in args.drift_scales.split(",")} | {args.headline})
+    former_scales = {float(s) for s in args.former_scales.split(",") if s.strip()}
     models = {"heuristic_standin": HeuristicReliability()}
     specs = args.model or [s for s in BUNDLED if _bundled(s)]
     models.update({spec: load_model(spec) for spec in specs})
@@ -118,14 +139,30 @@ def main() -> None:
     for name in [n.strip() for n in args.logs.split(",") if n.strip()]:
         path = Path(args.data_dir) / f"{name}-corrected.log.gz"
         log = read_carmen(path)
-        entry = {"file": path.name, "sweep": []}
-        for scale in scales:
+        entry = {"file": path.name, "sweep": [], "former_sweep": []}
+        runs = [(scale, False) for scale in scales]
+        runs += [(scale, True) for scale in sorted(former_scales)]
+        for scale, former in runs:
             cfg = replace(
                 DEFAULT_REPLAY,
                 drift=DriftConfig(scale=scale, seed=args.seed),
                 window=args.window,
                 nearest=args.nearest,
             )
+            if former:
+                cfg = replace(cfg, relocalisation=FORMER_RELOCALISATION)
+                t0 = time.perf_counter()
+                result = replay_log(log, cfg, progress=args.progress)
+                took = time.perf_counter() - t0
+                headline = scale == args.headline
+                summary = summarise(result, models if headline else None)
+                entry["former_sweep"].append(_sweep_row(summary, scale, took))
+                if headline:
+                    entry["former_summary"] = summary
+                    entry["former_config"] = config_dict(cfg)
+                same = summary["directions"]["same"]["success_rate"]
+                print(f"{name} drift x{scale} (former rule): {took:.1f} s, same {same}", flush=True)
+                continue
             t0 = time.perf_counter()
             result = replay_log(log, cfg, progress=args.progress)
             took = time.perf_counter() - t0

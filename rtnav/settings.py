@@ -34,6 +34,7 @@ from rtnav.interfaces.decision import InterfacesConfig
 from rtnav.memory.route_memory import MemoryConfig
 from rtnav.protocol import ProtocolConfig
 from rtnav.tracking.oracle import OracleTargetConfig
+from rtnav.tracking.relocalisation import RelocalisationConfig
 from rtnav.tracking.tracker_config import TrackerConfig
 
 POLICIES = ("surrogate", "oracle_expert", "remote")
@@ -106,6 +107,11 @@ class EvalSettings:
     body: str = "kinematic"
     go2: Go2Config = field(default_factory=Go2Config)
     remote: RemoteServersConfig = field(default_factory=RemoteServersConfig)
+    # Real-log replays (`rtnav logs replay --config FILE`, benchmarks/bench_real_logs.py): where
+    # a revisit's candidates come from (place recognition + the prior's nearest), what they are
+    # registered as (the scan onto anchor submaps) and the relocalisation confidence; `rtnav
+    # logs replay --former` is the rule before them.
+    log_relocalisation: RelocalisationConfig = field(default_factory=RelocalisationConfig)
 
     def __post_init__(self) -> None:
         if self.policy not in POLICIES:

@@ -122,6 +122,24 @@ def info(
 LOG_MODEL = "rtnav.reliability.checkpoint:load_log_reliability"
 
 
+def _relocalisation(config, former, candidates, registration, submap, confidence):
+    """The replay's relocalisation rule: the settings' ([log_relocalisation] of --config, else
+    the defaults), or the former rule with --former, then each flag given."""
+    from dataclasses import replace
+
+    from rtnav.settings import load
+    from rtnav.tracking.relocalisation import FORMER_RELOCALISATION
+
+    if former and config is not None:
+        raise ValueError("--former and --config both set the relocalisation rule: give one")
+    rule = FORMER_RELOCALISATION if former else load(config).log_relocalisation
+    changes = dict(candidates=candidates, registration=registration, confidence=confidence)
+    rule = replace(rule, **{k: v for k, v in changes.items() if v is not None})
+    if submap is not None:
+        rule = replace(rule, submap=replace(rule.submap, neighbours=submap))
+    return rule
+
+
 @app.command("replay")
 @user_errors
 def replay(
@@ -147,6 +165,33 @@ def replay(
     neighbours: int = typer.Option(1, help="sequence: candidate anchors each side of the nearest"),
     nearest: int = typer.Option(28, help="nearest: candidate anchors per revisit"),
     chunk: int = typer.Option(16, help="revisits per compiled registration call"),
+    config: Path = typer.Option(
+        None, help="settings TOML whose [log_relocalisation] table sets the relocalisation rule"
+    ),
+    former: bool = typer.Option(
+        False,
+        help="the former rule: the prior's window, anchors onto the scan, the tracker's "
+        "confidence (--window / --nearest / --neighbours choose the window)",
+    ),
+    candidates: str = typer.Option(
+        None,
+        help="place (Scan Context search over every anchor + the prior's nearest) or "
+        "prior (the --window rule alone); default: the settings'",
+    ),
+    registration: str = typer.Option(
+        None,
+        help="scan_to_map (the scan onto anchor submaps) or anchor_to_scan (the "
+        "tracker's); default: the settings'",
+    ),
+    submap: int = typer.Option(
+        None,
+        help="anchor submaps: neighbours each side (0: the anchor alone); default: the settings'",
+    ),
+    confidence: str = typer.Option(
+        None,
+        help="agreement (candidates' agreement, basin margin, descriptor yaw and "
+        "similarity) or tracker; default: the settings'",
+    ),
     model: list[str] = typer.Option(
         None, help="reliability model to score, 'module:attribute[:argument]' (repeatable)"
     ),
@@ -165,6 +210,7 @@ def replay(
     from rtnav.logs.outputs import load_model, replay_to_dir
     from rtnav.logs.replay import DEFAULT_REPLAY
 
+    rule = _relocalisation(config, former, candidates, registration, submap, confidence)
     cfg = replace(
         DEFAULT_REPLAY,
         reader=_reader(
@@ -172,7 +218,7 @@ def replay(
         ),
         max_range=max_range,
         drift=DriftConfig(scale=drift_scale, seed=seed), window=window, neighbours=neighbours,
-        nearest=nearest, chunk=chunk,
+        nearest=nearest, chunk=chunk, relocalisation=rule,
     )  # fmt: skip
     from rtnav.reliability.checkpoint import LOG_CHECKPOINT
 

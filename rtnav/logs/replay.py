@@ -74,12 +74,20 @@ from rtnav.envs.lidar_logs.revisits import (
     path_length,
 )
 from rtnav.envs.lidar_logs.sensor import scan_points, sensor_config
-from rtnav.kernels import pose2d
+from rtnav.kernels import place_search, pose2d
+from rtnav.kernels import scan_context as ksc
 from rtnav.kernels.voxel import voxel_downsample
 from rtnav.memory import route_memory
 from rtnav.memory.odometry import Odometry
 from rtnav.memory.route_memory import MemoryConfig, RouteMemory
+from rtnav.memory.submaps import anchor_submaps, scan_submaps
 from rtnav.tracking import candidates as cand
+from rtnav.tracking.relocalisation import (
+    DEFAULT_RELOCALISATION,
+    RelocalisationConfig,
+    agreement_score,
+    register_to_maps,
+)
 from rtnav.tracking.rules import closure
 from rtnav.tracking.tracker_config import DEFAULT_TRACKER, TrackerConfig
 from rtnav.tracking.tracker_features import (
@@ -143,6 +151,11 @@ class ReplayConfig:
     """window "nearest": candidates (C), the closest eligible anchors to the prior."""
     chunk: int = 16
     """Revisits per jitted registration call."""
+    relocalisation: RelocalisationConfig = DEFAULT_RELOCALISATION
+    """Candidates, registration and confidence (`rtnav.tracking.relocalisation`): place
+    recognition + the prior's nearest, scan-to-submap registration and the agreement
+    confidence by default; `FORMER_RELOCALISATION` is the rule before them (window /
+    nearest / neighbours then choose the candidates)."""
     success_translation: float = 0.3
     success_rotation_deg: float = 5.0
     bearing_tolerance_deg: float = 30.0
@@ -162,6 +175,9 @@ class ReplayConfig:
 
     @property
     def candidates(self) -> int:
+        rel = self.relocalisation
+        if rel.candidates == "place":
+            return rel.prior_nearest + rel.place.top
         return 2 * self.neighbours + 1 if self.window == "sequence" else self.nearest
 
 
@@ -219,6 +235,14 @@ class ReplayResult:
     feature_names: tuple[str, ...]
     seconds: dict[str, float]
     laser: LaserGeometry | None = None
+    tracker_confidence: np.ndarray | None = None
+    """[R] the tracker's recovery confidence of the chosen candidate (the former confidence)."""
+    support: np.ndarray | None = None
+    """[R] agreement support of the chosen candidate (0 with the tracker's confidence)."""
+    place_similarity: np.ndarray | None = None
+    """[R] Scan Context similarity of the place query with the chosen candidate's map."""
+    place_yaw_diff: np.ndarray | None = None
+    """[R] rad, |registered yaw - Scan Context yaw| of the chosen candidate."""
 
 
 # ----------------------------------------------------------------------------- scans, memory
@@ -312,6 +336,80 @@ def candidate_window(
     return np.where(ok, win, -1)
 
 
+def merge_windows(*windows: np.ndarray) -> np.ndarray:
+    """[R, sum C] the windows [R, C_i] side by side, an anchor's later repeats in a row
+    emptied (-1), so each anchor is registered once."""
+    win = np.concatenate(windows, axis=1)
+    later = np.zeros(win.shape, bool)
+    for j in range(1, win.shape[1]):
+        later[:, j] = np.any(win[:, :j] == win[:, j : j + 1], axis=1)
+    return np.where(later | (win < 0), -1, win)
+
+
+def descriptors(points: np.ndarray, mask: np.ndarray, config: RelocalisationConfig) -> np.ndarray:
+    """Scan Context descriptors [N, rings, sectors] of point sets [N, P, 2] (mask [N, P]) in
+    the place search's layout."""
+    pc = config.place
+    sc = ksc.ScanContextConfig(rings=pc.rings, sectors=pc.sectors, max_radius=pc.max_radius)
+    step = 256
+    out = [
+        np.asarray(
+            _descriptor(jnp.asarray(points[i : i + step]), jnp.asarray(mask[i : i + step]), sc)
+        )
+        for i in range(0, points.shape[0], step)
+    ]
+    return np.concatenate(out) if out else np.zeros((0, pc.rings, pc.sectors), np.float32)
+
+
+@partial(jax.jit, static_argnames=("config",))
+def _descriptor(points, mask, config):
+    return ksc.descriptor(points, mask, cfg=config)
+
+
+def place_candidates(
+    time: np.ndarray,
+    anchor_scan: np.ndarray,
+    scans: np.ndarray,
+    query: np.ndarray,
+    anchors: np.ndarray,
+    config: ReplayConfig,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The place search (`rtnav.kernels.place_search`) of revisit scans [R] with descriptors
+    query [R, rings, sectors] over the anchors' descriptors anchors [K, rings, sectors],
+    among the anchors recorded >= the revisit gap before each scan: (index [R, top] anchors,
+    -1 empty; similarity [R, top]; yaw [R, top])."""
+    pc = config.relocalisation.place
+    gap = config.revisits.min_gap_s
+    out = []
+    a = jnp.asarray(anchors)
+    for start in range(0, scans.shape[0], pc.chunk):
+        rows = np.arange(start, min(start + pc.chunk, scans.shape[0]))
+        eligible = time[None, anchor_scan] <= time[scans[rows], None] - gap
+        pad = pc.chunk - rows.shape[0]
+        got = place_search.search(
+            jnp.asarray(_pad_rows(query[rows], pc.chunk, 0.0)), a,
+            jnp.asarray(_pad_rows(eligible, pc.chunk, False)), pc.prefilter, pc.top,
+        )  # fmt: skip
+        out.append([np.asarray(g)[: pc.chunk - pad] for g in got])
+    if not out:
+        t = pc.top
+        return np.zeros((0, t), np.int64), np.zeros((0, t)), np.zeros((0, t))
+    idx, sim, yaw = (np.concatenate([o[i] for o in out]) for i in range(3))
+    return idx.astype(np.int64), sim, yaw
+
+
+COMPACT_STEP = 32
+
+
+def compact(points: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Voxelised point sets [N, P, 2] / [N, P] (valid points first) cut to the most valid
+    points of any set, rounded up to a multiple of COMPACT_STEP: the same points in fewer
+    slots, so the registration does not work through empty ones."""
+    most = int(mask.sum(axis=1).max()) if mask.size else 0
+    keep = min(mask.shape[1], max(COMPACT_STEP, -(-most // COMPACT_STEP) * COMPACT_STEP))
+    return points[:, :keep], mask[:, :keep]
+
+
 def _window_memory(memory: RouteMemory, window: np.ndarray) -> RouteMemory:
     """Host gather: the anchors window [B, C] (-1 empty) of a one-row NumPy memory as a
     [B, C]-slot memory, so the compiled registration does not depend on the log's size."""
@@ -328,8 +426,22 @@ def _window_memory(memory: RouteMemory, window: np.ndarray) -> RouteMemory:
     )
 
 
-@partial(jax.jit, static_argnames=("config",))
-def _register_chunk(sub, index, nbr_pose, nbr_exists, nbr_col, home, scan, mask, robot, config):
+@partial(jax.jit, static_argnames=("config", "reloc"))
+def _register_chunk(
+    sub,
+    index,
+    nbr_pose,
+    nbr_exists,
+    nbr_col,
+    home,
+    scan,
+    mask,
+    robot,
+    query_desc,
+    cand_desc,
+    config,
+    reloc,
+):
     """Recovery registration of B revisits against their windows; the relocalisation choice
     and the revisit features.
 
@@ -337,23 +449,47 @@ def _register_chunk(sub, index, nbr_pose, nbr_exists, nbr_col, home, scan, mask,
     [B, C, 3, 3] / nbr_exists [B, C, 3]: memory poses of each candidate's predecessor, itself
     and successor in recording order (for the target anchor), and whether they exist; nbr_col
     [B, C, 2]: the window column holding the predecessor / successor (-1: not in the window);
-    home [B, 3]: anchor 0's pose; scan [B, P, 2] / mask [B, P]; robot [B, 3] odometry poses.
+    home [B, 3]: anchor 0's pose; scan [B, P, 2] / mask [B, P]; robot [B, 3] odometry poses;
+    query_desc [B, rings, sectors] / cand_desc [B, C, rings, sectors]: Scan Context of the
+    scans and of the candidates' point sets (used when reloc.uses_descriptors). reloc: the
+    relocalisation rule (`rtnav.tracking.relocalisation`).
     """
     b, c = index.shape
     f32 = jnp.float32
     described = describe_scan(scan, mask)
     prior = cand.priors(sub, index, robot)
-    got = cand.register(
-        scan, mask, described, sub, index, robot, cand.recovery_seeds(prior, config),
-        config.min_confidence_recovery, config,
-    )  # fmt: skip
-    raw = jnp.where(got.valid, got.confidence * jnp.sqrt(got.inliers.astype(f32)), -1.0)
+    seeds = cand.recovery_seeds(prior, config)
+    floor = config.min_confidence_recovery
+    if reloc.registration == "scan_to_map":
+        got = register_to_maps(
+            scan, mask, described, sub, index, robot, seeds, floor, config, reloc
+        )
+    else:
+        got = cand.register(scan, mask, described, sub, index, robot, seeds, floor, config)
+    sqrt_in = jnp.sqrt(got.inliers.astype(f32))
     relocalised = jnp.any(got.accepted, axis=1)
-    pos = jnp.where(
-        relocalised,
-        jnp.argmax(jnp.where(got.accepted, got.quality, -1.0), axis=1),
-        jnp.argmax(raw, axis=1),
-    )
+    if reloc.uses_descriptors:
+        place_sim, _, place_yaw = place_search.shifted_similarity(query_desc, cand_desc)
+    else:
+        place_sim = place_yaw = jnp.zeros((b, c), f32)
+    if reloc.confidence == "agreement" and reloc.choose == "score":
+        parts = agreement_score(got, sub.pose, place_sim, place_yaw, reloc)
+        rank = parts["score"] * sqrt_in
+        pos = jnp.where(
+            relocalised,
+            jnp.argmax(jnp.where(got.accepted, rank, -1.0), axis=1),
+            jnp.argmax(jnp.where(got.valid, rank, -1.0), axis=1),
+        )
+    else:
+        parts = None
+        if reloc.confidence == "agreement":
+            parts = agreement_score(got, sub.pose, place_sim, place_yaw, reloc)
+        raw = jnp.where(got.valid, got.confidence * sqrt_in, -1.0)
+        pos = jnp.where(
+            relocalised,
+            jnp.argmax(jnp.where(got.accepted, got.quality, -1.0), axis=1),
+            jnp.argmax(raw, axis=1),
+        )
     h = cand.select(got, pos)
     # Direction of travel along the anchors from the registered yaw (no truth): the next anchor
     # is +1 in recording order when the robot heads like the anchor, else -1 (the target).
@@ -377,10 +513,18 @@ def _register_chunk(sub, index, nbr_pose, nbr_exists, nbr_col, home, scan, mask,
         innov_r <= jnp.deg2rad(config.consistency_rotation_deg)
     )
     amb = jnp.where(h.multimodal, config.ambiguous_factor, 1.0)
-    reloc_conf = jnp.where(relocalised, h.confidence * amb, 0.0)
+    tracker_conf = jnp.where(relocalised, h.confidence * amb, 0.0)
+    rows_b = jnp.arange(b)
+    if parts is None:
+        reloc_conf = tracker_conf
+        support = jnp.zeros((b,), f32)
+    else:
+        reloc_conf = parts["score"][rows_b, pos]
+        support = parts["support"][rows_b, pos]
+    place_pos = (place_sim[rows_b, pos], place_yaw[rows_b, pos])
     nan = jnp.full((b,), jnp.nan, f32)
     tracker = dict(
-        reloc_confidence=reloc_conf, used_confidence=h.confidence, used_overlap=h.overlap,
+        reloc_confidence=tracker_conf, used_confidence=h.confidence, used_overlap=h.overlap,
         used_multimodal=h.multimodal, used_ratio=h.ratio, used_is_next=jnp.zeros((b,)),
         target_distance=jnp.hypot(rel_t[:, 0], rel_t[:, 1]),
         target_abs_bearing=jnp.abs(jnp.arctan2(rel_t[:, 1], rel_t[:, 0])),
@@ -412,7 +556,10 @@ def _register_chunk(sub, index, nbr_pose, nbr_exists, nbr_col, home, scan, mask,
     )
     return dict(
         pos=pos, relocalised=relocalised, estimate=h.pose, prior=h.prior, target_step=e_t - 1,
-        target_estimate=rel_t, confidence=reloc_conf, features=features,
+        target_estimate=rel_t, confidence=reloc_conf, tracker_confidence=tracker_conf,
+        support=support, place_similarity=place_pos[0],
+        place_yaw_diff=jnp.abs(pose2d.wrap_angle(h.pose[:, 2] - place_pos[1])),
+        features=features,
     )  # fmt: skip
 
 
@@ -431,15 +578,32 @@ def register_revisits(
     config: ReplayConfig,
     progress: bool = False,
     label: str = "replay",
+    maps: tuple[np.ndarray, np.ndarray] | None = None,
+    query_desc: np.ndarray | None = None,
+    anchor_desc: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """Runs `_register_chunk` over R revisits in chunks of config.chunk (last one padded with
-    empty rows). window [R, C] from `candidate_window` (its nearest anchor is never empty);
-    scan [R, P, 2] / mask [R, P] voxelised; robot [R, 3] odometry poses. Returns per revisit
-    pos (window column chosen), target (anchor), relocalised, estimate, prior,
-    target_estimate, confidence, features."""
+    empty rows). window [R, C] from `candidate_window` or `place_candidates` (column 0 is
+    never empty); scan [R, P, 2] / mask [R, P] voxelised; robot [R, 3] odometry poses; maps:
+    the point sets registered per memory slot ([K, P', 2], [K, P']: the submaps; None: the
+    anchors' own); query_desc [R, rings, sectors] / anchor_desc [K, rings, sectors]: the place
+    descriptors (needed when config.relocalisation.uses_descriptors). Returns per revisit pos
+    (window column chosen), target (anchor), relocalised, estimate, prior, target_estimate,
+    confidence, tracker_confidence, support, place_similarity, place_yaw_diff, features."""
     from tqdm.auto import tqdm
 
+    reloc = config.relocalisation
     mem = jax.tree.map(np.asarray, memory)
+    if maps is not None:
+        mem = mem.replace(points=np.asarray(maps[0])[None], mask=np.asarray(maps[1])[None])
+    if reloc.uses_descriptors and scan.shape[0]:
+        if query_desc is None or anchor_desc is None:
+            raise ValueError("this relocalisation rule needs query_desc and anchor_desc")
+        qd_all = np.asarray(query_desc, np.float32)
+        ad_all = np.asarray(anchor_desc, np.float32)
+    else:
+        qd_all = np.zeros((scan.shape[0], 1, 2), np.float32)
+        ad_all = np.zeros((max(1, int(mem.count[0])), 1, 2), np.float32)
     count = int(mem.count[0])
     apose = mem.pose[0]
     r, c = window.shape
@@ -461,7 +625,9 @@ def register_revisits(
             _window_memory(mem, win), np.where(win >= 0, np.arange(c)[None, :], -1),
             apose[np.clip(nbr, 0, count - 1)], exists, col, np.broadcast_to(apose[0], (bsz, 3)),
             _pad_rows(scan[rows], bsz, 0.0), _pad_rows(mask[rows], bsz, False),
-            _pad_rows(robot[rows], bsz, 0.0).astype(np.float32), config.tracker,
+            _pad_rows(robot[rows], bsz, 0.0).astype(np.float32),
+            _pad_rows(qd_all[rows], bsz, 0.0), ad_all[np.clip(win, 0, ad_all.shape[0] - 1)],
+            config.tracker, reloc,
         )  # fmt: skip
         out = {k: np.asarray(v)[:n_rows] for k, v in out.items()}
         head = np.take_along_axis(win[:n_rows], out["pos"][:, None], 1)[:, 0]
@@ -473,6 +639,8 @@ def register_revisits(
         return dict(
             pos=np.zeros((0,), np.int32), relocalised=np.zeros((0,), bool),
             estimate=np.zeros((0, 3)), prior=np.zeros((0, 3)), confidence=np.zeros((0,)),
+            tracker_confidence=np.zeros((0,)), support=np.zeros((0,)),
+            place_similarity=np.zeros((0,)), place_yaw_diff=np.zeros((0,)),
             target=np.zeros((0,), np.int64), target_estimate=np.zeros((0, 3)),
             features=np.zeros((0, len(feature_names(config.tracker)))),
         )  # fmt: skip
@@ -534,15 +702,43 @@ def replay_log(
     memory, anchor_scan = build_memory(odometry, vp, vm, log.pose, mem_cfg)
     clock, clock_name = log_clock(log.timestamp, log.pose, config.revisits)
     rev = find_revisits(log.pose, clock, anchor_scan, config.revisits)
+    reloc = config.relocalisation
+    vp, vm = np.asarray(vp), np.asarray(vm)
+    m = jax.tree.map(np.asarray, memory)
+    if reloc.submap.neighbours > 0:
+        maps = anchor_submaps(m.points[0], m.mask[0], m.pose[0], int(m.count[0]), reloc.submap)
+    else:
+        maps = (m.points[0], m.mask[0])
+    maps = compact(*maps)
+    scan_p, scan_m = compact(vp[rev.scan], vm[rev.scan])
+    query_desc = anchor_desc = None
+    if reloc.uses_descriptors and len(rev):
+        own = maps
+        anchor_desc = descriptors(own[0][: len(anchor_scan)], own[1][: len(anchor_scan)], reloc)
+        if reloc.query_back > 0:
+            qp, qm = scan_submaps(
+                vp, vm, odometry, path_length(odometry), rev.scan, reloc.query_back,
+                reloc.query_step, reloc.submap,
+            )  # fmt: skip
+        else:
+            qp, qm = scan_p, scan_m
+        query_desc = descriptors(qp, qm, reloc)
     t_mem = time.perf_counter()
-    window = (
-        candidate_window(odometry, clock, anchor_scan, rev.scan, config)
-        if len(rev)
-        else np.zeros((0, config.candidates), np.int64)
-    )
+    if not len(rev):
+        window = np.zeros((0, config.candidates), np.int64)
+    elif reloc.candidates == "place":
+        near = replace(config, window="nearest", nearest=reloc.prior_nearest)
+        found, _, _ = place_candidates(
+            clock, anchor_scan, rev.scan, query_desc, anchor_desc, config
+        )
+        prior_win = candidate_window(odometry, clock, anchor_scan, rev.scan, near)
+        window = merge_windows(prior_win, found)
+    else:
+        window = candidate_window(odometry, clock, anchor_scan, rev.scan, config)
+    t_win = time.perf_counter()
     out = register_revisits(
-        memory, window, np.asarray(vp)[rev.scan], np.asarray(vm)[rev.scan],
-        odometry[rev.scan], config, progress, f"replay {log.name}",
+        memory, window, scan_p, scan_m, odometry[rev.scan], config, progress,
+        f"replay {log.name}", maps, query_desc, anchor_desc,
     )  # fmt: skip
     t_reg = time.perf_counter()
     rows = np.arange(len(rev))
@@ -572,7 +768,11 @@ def replay_log(
         target=out["target"].astype(np.int64), target_estimate=target_estimate,
         target_truth=target_truth,
         features=out["features"].astype(np.float64), feature_names=feature_names(config.tracker),
-        seconds=dict(read=t_read - t0, memory=t_mem - t_read, register=t_reg - t_mem,
-                     total=time.perf_counter() - t0),
+        seconds=dict(read=t_read - t0, memory=t_mem - t_read, candidates=t_win - t_mem,
+                     register=t_reg - t_win, total=time.perf_counter() - t0),
+        tracker_confidence=out["tracker_confidence"].astype(np.float64),
+        support=out["support"].astype(np.float64),
+        place_similarity=out["place_similarity"].astype(np.float64),
+        place_yaw_diff=out["place_yaw_diff"].astype(np.float64),
         laser=log.geometry,
     )  # fmt: skip

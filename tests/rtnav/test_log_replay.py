@@ -132,8 +132,12 @@ def test_same_direction_revisits_relocalise_to_the_truth(exact, sim_log):
     # An exact prior: the window always holds an anchor of the revisit; the prior is the truth.
     assert exact.window_hit.all() and exact.ref_prior_error_t.max() < 1e-4
     assert (exact.success == (exact.relocalised & exact.correct)).all()
-    # Correct relocalisations give good labels (the target is 1 m further along).
-    assert exact.labels[exact.success].all()
+    # Correct relocalisations give good labels where the target's bearing is defined (the
+    # target is 1 m further along the chosen anchor; a scan standing on the target anchor
+    # itself, its chosen anchor the one before, has a bearing of a zero vector).
+    defined = np.hypot(*exact.target_truth[:, :2].T) > 0.2
+    assert defined[exact.success].mean() > 0.9
+    assert exact.labels[exact.success & defined].all()
 
 
 def test_drift_moves_the_prior_not_the_revisits(exact, sim_log):
@@ -255,7 +259,10 @@ def test_nearest_window_is_the_closest_eligible_anchors():
 
 
 def test_nearest_window_replay_relocalises_and_targets_a_neighbour(exact, sim_log):
-    near = replay_log(sim_log[0], replace(EXACT, window="nearest", nearest=5))
+    prior_only = replace(EXACT.relocalisation, candidates="prior")  # the window alone
+    near = replay_log(
+        sim_log[0], replace(EXACT, window="nearest", nearest=5, relocalisation=prior_only)
+    )
     assert near.window.shape[1] == 5 and near.window_hit.all()
     same = near.revisits.direction == SAME
     assert near.success[same].mean() >= exact.success[same].mean() - 0.05
