@@ -136,7 +136,8 @@ def main() -> None:
     env = environment()
     t_all = time.perf_counter()
     logs = {}
-    for name in [n.strip() for n in args.logs.split(",") if n.strip()]:
+    names = [n.strip() for n in args.logs.split(",") if n.strip()]
+    for name in names:
         path = Path(args.data_dir) / f"{name}-corrected.log.gz"
         log = read_carmen(path)
         entry = {"file": path.name, "sweep": [], "former_sweep": []}
@@ -185,17 +186,22 @@ def main() -> None:
                         str(png.relative_to(ROOT)) if png.is_relative_to(ROOT) else str(png)
                     )
         logs[name] = entry
-    result = dict(
-        benchmark="real_logs",
-        environment=env,
-        headline_drift_scale=args.headline,
-        drift_scales=scales,
-        models={k: getattr(m, "name", k) for k, m in models.items()},
-        logs=logs,
-        targets=_targets(logs, [m for m in models if m != "heuristic_standin"], args.headline),
-        seconds=round(time.perf_counter() - t_all, 1),
-    )
-    print(f"wrote {write_result(args.out, result)} in {result['seconds']} s")
+        result = dict(
+            benchmark="real_logs",
+            environment=env,
+            headline_drift_scale=args.headline,
+            drift_scales=scales,
+            former_drift_scales=sorted(former_scales),
+            models={k: getattr(m, "name", k) for k, m in models.items()},
+            logs=logs,
+            targets=_targets(logs, [m for m in models if m != "heuristic_standin"], args.headline),
+            seconds=round(time.perf_counter() - t_all, 1),
+            complete=len(logs) == len(names),
+        )
+        # Written after every log (complete: false until the last), so a cut-off run keeps
+        # the logs it finished.
+        path = write_result(args.out, result)
+    print(f"wrote {path} in {result['seconds']} s")
 
 
 if __name__ == "__main__":
