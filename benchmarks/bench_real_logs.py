@@ -39,6 +39,8 @@ from rtnav.reliability.guard import HeuristicReliability
 from rtnav.tracking.relocalisation import FORMER_RELOCALISATION
 
 LOGS = ("intel", "aces", "infinite-corridor")
+LOG_MODELS = ("rtnav.reliability.checkpoint:load_log_reliability",)
+"""The bundled simulated-log reliability model, the one the AUROC target is set for."""
 BUNDLED = (
     "rtnav.reliability.checkpoint:load_log_reliability",
     "rtnav.reliability.checkpoint:load_default_reliability",
@@ -68,8 +70,8 @@ def _met(value, floor: float) -> dict:
 def _targets(logs: dict, models: list[str], headline: float) -> dict:
     """The issue's targets per log: same-direction success >= 0.99 at drift x1 and >= 0.95 at
     x2, reverse >= 0.50 at x1 (intel, aces), the relocalisation confidence's AUROC (bad vs good
-    relocalisation, all revisits) >= 0.85 at the headline drift, and each model's bearing
-    AUROC there."""
+    relocalisation, all revisits) >= 0.85 at the headline drift, the simulated-log model's
+    (LOG_MODELS) bearing AUROC >= 0.85 there, and each other model's bearing AUROC."""
     out = {}
     for name, entry in logs.items():
         by_scale = {r["drift_scale"]: r for r in entry["sweep"]}
@@ -88,7 +90,10 @@ def _targets(logs: dict, models: list[str], headline: float) -> dict:
             out[f"{name}_confidence_auroc_x{headline:g}_ge_0.85"] = _met(auc, 0.85)
             for m in models:
                 auc = summary["directions"]["all"]["models"][m]["bearing"]["raw"]["auroc"]
-                out[f"{name}_{m}_bearing_auroc_x{headline:g}_ge_0.85"] = _met(auc, 0.85)
+                if m in LOG_MODELS:  # the target is the simulated-log model's
+                    out[f"{name}_{m}_bearing_auroc_x{headline:g}_ge_0.85"] = _met(auc, 0.85)
+                else:  # reported beside it, no target
+                    out[f"{name}_{m}_bearing_auroc_x{headline:g}"] = dict(value=auc)
     return out
 
 

@@ -13,23 +13,32 @@ plus a
 4. Revisits (`rtnav.envs.lidar_logs.revisits`): later scans within 1.0 m (true positions) of an
 anchor
    recorded >= 60 s earlier; same / oblique / reverse by the true heading difference.
-5. Candidates of a revisit (the choice documented here), among the anchors recorded >= 60 s
-   before it, by the prior (odometry positions; no true pose is used):
-   `window="nearest"` (default): the `nearest` anchors closest to the scan (default 28),
-   whatever pass recorded them (C = nearest, ordered by distance), so a prior that drifted
-   by a few metres across passes still has the right anchor among its candidates;
-   `window="sequence"`: the nearest anchor and its `neighbours` predecessors and successors
-   in recording order (default 1: C = 3; slots outside the memory or inside the 60 s window
-   are empty).
-6. Registration: the tracker's recovery registration (`tracker_candidates.register`:
-   `icp.register` with the paper's ICP defaults, 16 iterations, 0.45 m, seeds = the 24
-   evenly spaced yaw seeds plus the prior, basin choice and the rejection rules with the
-   recovery confidence floor 0.35). All revisits go through one jitted function in chunks
-   of `chunk` rows; the last chunk is padded with empty rows (all masks False).
+5. Candidates of a revisit, among the anchors recorded >= 60 s before it, by the rule
+   `relocalisation` (`rtnav.tracking.relocalisation`; no true pose is used):
+   candidates "place" (default): the 12 anchors of a batched Scan Context search over every
+   eligible anchor (`rtnav.kernels.place_search`; the query is the revisit's last 4 m of
+   scans composed through the odometry, the anchors' descriptors those of their submaps),
+   merged with the 16 anchors nearest the odometry prior (C = 28, an anchor once);
+   candidates "prior": the prior's window alone, `window="nearest"` (default): the
+   `nearest` anchors closest to the scan (default 28), whatever pass recorded them (C =
+   nearest, ordered by distance); `window="sequence"`: the nearest anchor and its
+   `neighbours` predecessors and successors in recording order (default 1: C = 3; slots
+   outside the memory or inside the 60 s window are empty).
+6. Registration: registration "scan_to_map" (default): the scan onto each candidate's
+   submap (`rtnav.memory.submaps`: the anchor and its 3 neighbours each side in recording
+   order, composed through the memory's poses, 0.10 m voxels, <= 1024 points) with the
+   paper's ICP defaults (16 iterations, 0.45 m, seeds = the 24 evenly spaced yaw seeds plus
+   the prior), the tracker's basin choice and rejection rules (recovery confidence floor
+   0.35), then every coarse basin refined at 0.15 m (8 iterations) and the best refined
+   kept; "anchor_to_scan": the tracker's recovery registration (`candidates.register`: the
+   anchor onto the scan). All revisits go through one jitted function in chunks of `chunk`
+   rows; the last chunk is padded with empty rows (all masks False).
 7. The relocalisation: the accepted candidate of highest quality (confidence x
    sqrt(inliers)); when none is accepted, the valid one of highest confidence x
    sqrt(inliers), reported but not relocalised. Its relocalisation confidence is the
-   tracker's: confidence (x 0.5 when multimodal) if accepted, else 0.
+   tracker's: confidence (x 0.5 when multimodal) if accepted, else 0 (confidence
+   "agreement" instead scores the candidates' agreement; `FORMER_RELOCALISATION` is the
+   rule before place recognition and submaps: the prior's window, anchor onto scan).
 8. Errors against the corrected poses: the robot pose in the chosen anchor's frame,
    estimated (inverse of the registered anchor pose) vs true (inv(true anchor) o true scan):
    translation (m) and |yaw| (rad). Correct: <= 0.3 m and <= 5 deg; success: relocalised and
