@@ -54,6 +54,11 @@ def reproduce_command(
         "the policy under test on the first body) or route_factor (the surrogate's private "
         "route difficulty, the former rule)",
     ),
+    cohort_from: Path = typer.Option(
+        None,
+        help="evaluate the cohort of the study in this folder (its cohorts.json: the same "
+        "episodes, for an ablation on them); the cohort settings must match",
+    ),
 ) -> None:
     """Build the pilot pool and the M-cohort, run every configuration per body in one batched
     run (plus the standalone one-way runs), and write REPORT.md, report.html, tables.json and
@@ -92,6 +97,7 @@ def reproduce_command(
         config,
         progress_factory=lambda total: tqdm(total=total, unit="chunk", desc="reproduce"),
         log=lambda m: typer.echo(m, err=True),
+        cohort_from=cohort_from,
     )
     for name, why in result["study"]["plan"]["unavailable"].items():
         typer.echo(f"configuration {name}: not available in this build ({why})", err=True)

@@ -118,6 +118,7 @@ def run_study(
     settings_path: Path | None = None,
     progress_factory: Callable | None = None,
     log: Callable[[str], None] = lambda _: None,
+    cohort_from: Path | None = None,
 ) -> dict:
     """Build the cohorts and run every available body (module docstring); returns the
     study.json record. Bodies not available in this build are recorded, not run; ValueError
@@ -135,6 +136,10 @@ def run_study(
             )
         )
     record = plan_record(config, resolved, s, body_info)
+    source = None
+    if cohort_from is not None:
+        source = borrowed_cohorts(config, Path(cohort_from))
+        record["cohort_from"] = {"study": str(cohort_from), "cohorts_sha256": source[1]}
     _check_out(out, record, resume)
     out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
@@ -149,7 +154,12 @@ def run_study(
     write_json(out / STUDY, study)
     tic = time.perf_counter()
     engines = {n: body_engine(s, c.body) for n, c in choices.items() if c.body is not None}
-    cohorts = _cohorts(config, out, engines, resume, log)
+    if source is not None:  # another study's cohort: the same episodes, walked by its pilots
+        cohorts = build_cohorts(config, saved=source[0])
+        cohorts.record.update(pilot_body=source[0].get("pilot_body"), cohort_from=str(cohort_from))
+        write_json(out / COHORTS, cohorts.record)
+    else:
+        cohorts = _cohorts(config, out, engines, resume, log)
     timings["cohorts_s"] = time.perf_counter() - tic
     write_json(out / STUDY, study)
     for name, choice in choices.items():
@@ -162,6 +172,35 @@ def run_study(
         timings.update({f"{name}_{k}": v for k, v in study["runs"][name].pop("timings").items()})
         write_json(out / STUDY, study)
     return study
+
+
+COHORT_FIELDS = (
+    "families", "episodes", "seed", "candidate_ratio", "pilot_ratio", "cohort", "cohort_pilots",
+    "policy", "cohort_size", "per_family", "candidates_per_family", "pilot_size",
+)  # fmt: skip
+"""The plan fields that decide a study's episodes: a study may borrow another's cohort
+(--cohort-from) only where they agree."""
+
+
+def borrowed_cohorts(config: StudyConfig, source: Path) -> tuple[dict, str]:
+    """(cohorts.json record, its SHA-256) of the study in `source`, for a study of `config` on
+    the same episodes (an ablation); ValueError naming the fields where the plans differ."""
+    import hashlib
+
+    paths = {name: source / name for name in (STUDY, COHORTS)}
+    for name, path in paths.items():
+        if not path.exists():
+            raise ValueError(f"--cohort-from {source}: no {name} (not a study, or not piloted yet)")
+    theirs = json.loads(paths[STUDY].read_text())["plan"]["study"]
+    mine = json.loads(json.dumps(config.to_dict()))
+    differ = [k for k in COHORT_FIELDS if theirs.get(k) != mine.get(k)]
+    if differ:
+        raise ValueError(
+            f"--cohort-from {source}: its cohort was chosen under other settings: "
+            + ", ".join(f"{k} {theirs.get(k)!r} there, {mine.get(k)!r} here" for k in differ)
+        )
+    raw = paths[COHORTS].read_bytes()
+    return json.loads(raw), hashlib.sha256(raw).hexdigest()
 
 
 def _previous_sessions(out: Path) -> list[dict]:

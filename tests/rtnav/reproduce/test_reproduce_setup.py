@@ -141,6 +141,28 @@ def test_pilots_killed_midway_resume_from_their_saved_batches(tmp_path, monkeypa
     assert not (out / study.PILOTS_PARTIAL).exists()
 
 
+def test_a_study_borrows_another_studys_cohort_only_under_the_same_cohort_settings(tmp_path):
+    from rtnav.reproduce import study
+
+    c = study_plan.StudyConfig(families=("office", "aliased"), episodes=4, batch_episodes=4,
+                               candidate_ratio=2.0, pilot_ratio=0.5, workers=1)  # fmt: skip
+    src = tmp_path / "source"
+    src.mkdir()
+    with pytest.raises(ValueError, match="no study.json"):
+        study.borrowed_cohorts(c, src)
+    got = study_cohorts.build_cohorts(c, _fake_walker([]))
+    (src / study.STUDY).write_text(json.dumps({"plan": {"study": c.to_dict()}}))
+    (src / study.COHORTS).write_text(json.dumps(got.record))
+    # Other rows, sweep or batch size: the same cohort, the same episodes.
+    ablation = replace(c, configurations=("online", "geometry_only"), sweep_offsets=())
+    record, digest = study.borrowed_cohorts(ablation, src)
+    assert len(digest) == 64
+    again = study_cohorts.build_cohorts(ablation, saved=record)
+    assert again.cohort == got.cohort and again.pilot == got.pilot
+    with pytest.raises(ValueError, match="seed 0 there, 1 here"):
+        study.borrowed_cohorts(replace(c, seed=1), src)
+
+
 def test_cohorts_are_interleaved_renumbered_and_recorded():
     c = study_plan.StudyConfig(families=("office", "aliased"), episodes=4, batch_episodes=4,
                          candidate_ratio=2.0, pilot_ratio=0.5, workers=1,
