@@ -93,3 +93,21 @@ def test_resolved_settings_load_back_unchanged():
     s = settings_mod.EvalSettings()
     assert s.lidar.first_beam_deg is None  # an optional setting the dict holds as None
     assert settings_mod.load(None, s.to_dict()) == s
+
+
+def test_the_study_ablation_settings_load_and_scale_the_fitted_noise():
+    """examples/ablations/*.toml are valid settings files; the drift ablation is three times
+    the kinematic body's fitted noise (docs/study_plan.md)."""
+    from pathlib import Path
+
+    from rtnav import settings as settings_mod
+
+    folder = Path(__file__).resolve().parents[2] / "examples" / "ablations"
+    files = sorted(folder.glob("*.toml"))
+    assert files
+    for path in files:
+        settings_mod.load(path)
+    drift = settings_mod.load(folder / "kinematic_drift_x3.toml").kinematic
+    fitted = settings_mod.EvalSettings().kinematic
+    for key in ("gain_noise", "lin_noise", "yaw_noise"):
+        assert getattr(drift, key) == pytest.approx(3 * getattr(fitted, key), rel=1e-9)
