@@ -21,7 +21,7 @@ def make_policy(name: str, settings: EvalSettings | None = None):
     if name == "surrogate":
         from rtnav.policies.surrogate import SurrogatePolicy
 
-        return SurrogatePolicy()
+        return SurrogatePolicy(overrides=settings.surrogate if settings is not None else None)
     if name == "oracle_expert":
         from rtnav.policies.oracle_expert import OracleExpert
 

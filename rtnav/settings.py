@@ -32,6 +32,7 @@ from rtnav.evaluation.configurations import PAPER_TABLE, PRESETS, apply_preset
 from rtnav.evaluation.runner_config import RunnerConfig
 from rtnav.interfaces.decision import InterfacesConfig
 from rtnav.memory.route_memory import MemoryConfig
+from rtnav.policies.surrogate_params import SurrogateOverrides
 from rtnav.protocol import ProtocolConfig
 from rtnav.tracking.oracle import OracleTargetConfig
 from rtnav.tracking.relocalisation import RelocalisationConfig
@@ -107,6 +108,8 @@ class EvalSettings:
     body: str = "kinematic"
     go2: Go2Config = field(default_factory=Go2Config)
     remote: RemoteServersConfig = field(default_factory=RemoteServersConfig)
+    # The surrogate's fitted parameters, one by one, for ablations (unset: the shipped fit).
+    surrogate: SurrogateOverrides = field(default_factory=SurrogateOverrides)
     # Real-log replays (`rtnav logs replay --config FILE`, benchmarks/bench_real_logs.py): where
     # a revisit's candidates come from (place recognition + the prior's nearest), what they are
     # registered as (the scan onto anchor submaps) and the relocalisation confidence; `rtnav

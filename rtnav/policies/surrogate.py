@@ -52,7 +52,7 @@ from rtnav.policies.surrogate_errors import (
     draw_episodes,
     tick_episodes,
 )
-from rtnav.policies.surrogate_params import RowParams, SurrogateParams
+from rtnav.policies.surrogate_params import RowParams, SurrogateOverrides, SurrogateParams
 
 M = SurrogateMode
 
@@ -189,12 +189,23 @@ class SurrogatePolicy:
     needs_rgb = False
 
     def __init__(
-        self, params: SurrogateParams | None = None, config: SurrogateConfig | None = None
+        self,
+        params: SurrogateParams | None = None,
+        config: SurrogateConfig | None = None,
+        overrides: SurrogateOverrides | None = None,
     ):
         self.params = params if params is not None else SurrogateParams.load()
         self.config = config or SurrogateConfig()
-        self.fitted = SurrogateParams.fitted_to() if params is None else None
+        changed = overrides.changed() if overrides is not None else {}
+        self.fitted = SurrogateParams.fitted_to() if params is None and not changed else None
         self.description = _fitted_description(self.fitted)
+        if changed:  # the shipped fit with some parameters replaced: no longer the fit
+            self.params = overrides.apply(self.params)
+            listed = ", ".join(f"{k} = {v:g}" for k, v in changed.items())
+            self.description = (
+                f"behavioural surrogate, the fitted parameters with {listed} (an ablation, not "
+                "the fit; rtnav.policies.surrogate; not a VLM)"
+            )
 
     # ------------------------------------------------------------------ state
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -179,3 +179,50 @@ class RowParams:
                 for k in SurrogateParams.names()
             }
         )
+
+
+@dataclass(frozen=True)
+class SurrogateOverrides:
+    """`[surrogate]` settings: a value replaces the shipped (fitted) parameter of that name;
+    unset (None), the shipped one stands. A policy with any override is no longer the fitted
+    surrogate: its results say so (`SurrogatePolicy.fitted` is None, the description lists the
+    overrides). For ablations (docs/study_plan.md), never for fitting to the paper's rows."""
+
+    drift_rate: float | None = None
+    """rad / sqrt(m), heading random walk of the pose belief per metre."""
+    deviation_hazard: float | None = None
+    """per decision, start of a directional deviation stretch."""
+    deviation_deg: float | None = None
+    """deg, bearing bias of a deviation stretch."""
+    oscillation_hazard: float | None = None
+    """per decision, start of an oscillation episode."""
+    stagnation_hazard: float | None = None
+    """per decision, start of a stagnation episode."""
+    premature_stop_hazard: float | None = None
+    """per decision, a STOP wherever the robot is."""
+    missed_stop_prob: float | None = None
+    """per leg, walking past the believed goal before stopping."""
+    return_difficulty: float | None = None
+    """multiplier on hazards, drift and missed STOPs during Return legs."""
+    route_difficulty_spread: float | None = None
+    """log-normal spread of the per-route difficulty factor."""
+    hint_compliance: float | None = None
+    """per decision with a hint shown, acting on it."""
+
+    def __post_init__(self) -> None:
+        extra = set(SurrogateParams.names()) ^ {f.name for f in fields(self)}
+        if extra:  # the two field lists are one list written twice
+            raise TypeError(f"SurrogateOverrides and SurrogateParams differ: {sorted(extra)}")
+        for name, v in self.changed().items():
+            lo, hi = PARAM_BOUNDS[name]
+            if not isinstance(v, int | float) or not math.isfinite(v) or not lo <= v <= hi:
+                raise ValueError(f"setting surrogate.{name} must be in [{lo}, {hi}], got {v!r}")
+
+    def changed(self) -> dict[str, float]:
+        """The overridden parameters, name -> value."""
+        return {
+            f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None
+        }
+
+    def apply(self, params: SurrogateParams) -> SurrogateParams:
+        return replace(params, **self.changed())

@@ -45,15 +45,17 @@ PILOTS_PARTIAL = "pilots.partial.json"  # the pilot batches of a cohort being ch
 _EVAL_ONLY = ("family", "episodes", "configurations", "cohort")
 
 
-def make_policy(name: str):
-    """The policy of a study by name (surrogate: the behavioural surrogate, not a VLM)."""
+def make_policy(name: str, s: settings_mod.EvalSettings | None = None):
+    """The policy of a study by name (surrogate: the behavioural surrogate, not a VLM, with the
+    settings' [surrogate] overrides if any)."""
     from rtnav.policies.oracle_expert import OracleExpert
     from rtnav.policies.surrogate import SurrogatePolicy
 
-    policies = {"surrogate": SurrogatePolicy, "oracle_expert": OracleExpert}
-    if name not in policies:
-        raise ValueError(f"unknown policy {name!r}; choose from {', '.join(policies)}")
-    return policies[name]()
+    if name == "surrogate":
+        return SurrogatePolicy(overrides=s.surrogate if s is not None else None)
+    if name == "oracle_expert":
+        return OracleExpert()
+    raise ValueError(f"unknown policy {name!r}; choose from surrogate, oracle_expert")
 
 
 def study_settings(config: StudyConfig, path: Path | None = None) -> settings_mod.EvalSettings:
@@ -72,7 +74,7 @@ def settings_record(s: settings_mod.EvalSettings) -> dict:
 
 def body_engine(s: settings_mod.EvalSettings, body) -> Engine:
     """The runner's engine of the settings with `body` (fresh compile caches)."""
-    engine = build.make_engine(s, make_policy(s.policy), s.runner)
+    engine = build.make_engine(s, make_policy(s.policy, s), s.runner)
     return replace(engine, body=body, _blocks={}, _host_steps={}, _placed={}, _start=None)
 
 
@@ -97,7 +99,7 @@ def plan_record(config: StudyConfig, resolved: Resolved, s, bodies: dict) -> dic
     }
 
 
-def _check_out(out: Path, record: dict, resume: bool) -> None:
+def _check_out(out: Path, record: dict, resume: bool) -> list[str] | None:
     path = out / STUDY
     if not path.exists():
         if out.exists() and any(out.iterdir()) and not resume:
@@ -106,8 +108,34 @@ def _check_out(out: Path, record: dict, resume: bool) -> None:
     if not resume:
         raise ValueError(f"{out} already holds a study; pass --resume to continue it")
     saved = json.loads(path.read_text())
-    if saved.get("plan") != json.loads(json.dumps(record)):
-        raise ValueError(f"{out} holds a study of another plan or settings; nothing was changed")
+    mine, added = _without_added(saved.get("plan"), json.loads(json.dumps(record)))
+    if saved.get("plan") != mine:
+        from rtnav.evaluation.results import settings_diff
+
+        differ = "; ".join(settings_diff(saved.get("plan") or {}, mine)[:5])
+        raise ValueError(
+            f"{out} holds a study of another plan or settings ({differ}); nothing was changed"
+        )
+    return added
+
+
+def _without_added(saved, mine, where: str = ""):
+    """(mine without the keys `saved` lacks, their dotted names): settings this build added
+    since the study began (a resumed study keeps its plan; the session records them)."""
+    if isinstance(saved, list) and isinstance(mine, list) and len(saved) == len(mine):
+        both = enumerate(zip(saved, mine, strict=True))
+        pairs = [_without_added(a, b, f"{where}{i}.") for i, (a, b) in both]
+        return [p[0] for p in pairs], [n for p in pairs for n in p[1]]
+    if not isinstance(saved, dict) or not isinstance(mine, dict):
+        return mine, []
+    kept, added = {}, []
+    for k, v in mine.items():
+        if k not in saved:
+            added.append(f"{where}{k}")
+            continue
+        kept[k], more = _without_added(saved[k], v, f"{where}{k}.")
+        added += more
+    return kept, added
 
 
 def run_study(
@@ -140,14 +168,17 @@ def run_study(
     if cohort_from is not None:
         source = borrowed_cohorts(config, Path(cohort_from))
         record["cohort_from"] = {"study": str(cohort_from), "cohorts_sha256": source[1]}
-    _check_out(out, record, resume)
+    added = _check_out(out, record, resume) or []
+    if added:
+        log(f"resume: settings added since the study began, at their values here: {added}")
+        record = json.loads((out / STUDY).read_text())["plan"]  # the study keeps its plan
     out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
     env = environment()
     # Each session of a resumed study keeps its own environment and phase times; the plan is
     # on disk before the pilots walk, so a study killed while piloting resumes only as itself.
     sessions = _previous_sessions(out) if resume else []
-    sessions.append({"environment": env, "timings": timings})
+    sessions.append({"environment": env, "timings": timings, "settings_added": added})
     study = {
         "plan": record, "environment": env, "timings": timings, "sessions": sessions, "runs": {}
     }  # fmt: skip

@@ -29,6 +29,8 @@ def test_every_table_is_settable_from_toml(tmp_path):
             value = "false" if default == "true" else "true"
         elif default.startswith(("[", '"')):
             continue
+        elif default == "None":  # an optional setting, unset by default: set it
+            value = "0.1"
         else:
             number = float(default)
             value = (

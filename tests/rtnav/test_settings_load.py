@@ -97,7 +97,8 @@ def test_resolved_settings_load_back_unchanged():
 
 def test_the_study_ablation_settings_load_and_scale_the_fitted_noise():
     """examples/ablations/*.toml are valid settings files; the drift ablation is three times
-    the kinematic body's fitted noise (docs/study_plan.md)."""
+    the kinematic body's fitted noise, the STOP ablations zero and twice the surrogate's
+    fitted STOP errors (docs/study_plan.md)."""
     from pathlib import Path
 
     from rtnav import settings as settings_mod
@@ -111,3 +112,11 @@ def test_the_study_ablation_settings_load_and_scale_the_fitted_noise():
     fitted = settings_mod.EvalSettings().kinematic
     for key in ("gain_noise", "lin_noise", "yaw_noise"):
         assert getattr(drift, key) == pytest.approx(3 * getattr(fitted, key), rel=1e-9)
+    from rtnav.policies.surrogate_params import SurrogateParams
+
+    shipped = SurrogateParams.load()
+    double = settings_mod.load(folder / "surrogate_stop_errors_x2.toml").surrogate
+    none = settings_mod.load(folder / "surrogate_no_stop_errors.toml").surrogate
+    for key in ("premature_stop_hazard", "missed_stop_prob"):
+        assert getattr(double, key) == pytest.approx(2 * getattr(shipped, key), rel=1e-12)
+        assert getattr(none, key) == 0.0

@@ -573,3 +573,25 @@ def test_closed_loop_office_outbound_and_hints():
     total = ROOMS * ROUNDS
     assert 0 < success[False] < total, success
     assert success[True] > success[False], success
+
+
+def test_surrogate_overrides_replace_only_what_they_name_and_drop_the_fitted_label(tmp_path):
+    """[surrogate] settings (SurrogateOverrides): the named parameters replace the shipped
+    fit, the rest stay; such a policy is no longer the fitted surrogate (fitted None, the
+    description lists the overrides); an out-of-range value is one error naming the key."""
+    from dataclasses import replace
+
+    from rtnav import build
+    from rtnav import settings as settings_mod
+    from rtnav.policies.surrogate_params import SurrogateParams
+
+    path = tmp_path / "ablate.toml"
+    path.write_text("[surrogate]\npremature_stop_hazard = 0.0\nmissed_stop_prob = 0.16\n")
+    policy = build.make_policy("surrogate", settings_mod.load(path))
+    shipped = SurrogateParams.load()
+    assert policy.params == replace(shipped, premature_stop_hazard=0.0, missed_stop_prob=0.16)
+    assert policy.fitted is None and "missed_stop_prob = 0.16" in policy.description
+    plain = build.make_policy("surrogate", settings_mod.EvalSettings())
+    assert plain.params == shipped and plain.fitted == SurrogateParams.fitted_to()
+    with pytest.raises(ValueError, match="surrogate.missed_stop_prob must be in"):
+        settings_mod.load(None, {"surrogate": {"missed_stop_prob": 5.0}})

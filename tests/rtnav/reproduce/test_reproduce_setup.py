@@ -230,3 +230,22 @@ def test_command_line_errors(tmp_path, args, message):
 def test_plan_replace_keeps_validation():
     with pytest.raises(ValueError, match="listed twice"):
         replace(study_plan.StudyConfig(), configurations=("online", "online"))
+
+
+def test_resume_keeps_the_plan_when_this_build_only_added_settings(tmp_path):
+    """A setting this build added since the study began does not block --resume (its name is
+    returned for the session's record); a setting whose value changed does, naming it."""
+    from rtnav.reproduce import study
+
+    saved = {"study": {"seed": 0}, "settings": {"lidar": {"beams": 360}}, "configurations": [{}]}
+    (tmp_path / study.STUDY).write_text(json.dumps({"plan": saved}))
+    mine = {
+        "study": {"seed": 0},
+        "settings": {"lidar": {"beams": 360, "new_knob": 1.0}, "surrogate": {}},
+        "configurations": [{"new_rule": False}],
+    }
+    added = study._check_out(tmp_path, mine, resume=True)
+    assert added == ["settings.lidar.new_knob", "settings.surrogate", "configurations.0.new_rule"]
+    mine["settings"]["lidar"]["beams"] = 180
+    with pytest.raises(ValueError, match=r"another plan.*settings\.lidar\.beams: 360 -> 180"):
+        study._check_out(tmp_path, mine, resume=True)
