@@ -509,7 +509,11 @@ def run(
         )
         # The batch's wall time stays in the manifest, so a run spread over several resumed
         # sessions still adds up its cost (compilation falls in each session's first batch).
-        info = {"episodes": len(batches[i]), "seconds": round(time.perf_counter() - tic, 3)}
+        info = {
+            "episodes": len(batches[i]),
+            "seconds": round(time.perf_counter() - tic, 3),
+            "device": jax.devices()[0].device_kind,  # a run resumed elsewhere says where
+        }
         out.commit_batch(i, eps, steps, info)
         if bar:  # legs that end early leave part of the batch's chunk allowance unused
             bar.n = (k + 1) * per_batch

@@ -466,8 +466,8 @@ _CAPTIONS = {
 
 
 def _batch_cost(out: Path, study: dict) -> list[list]:
-    """Per body and run: finished batches, their episodes and the sum of their recorded wall
-    times ("-" when a batch predates the record)."""
+    """Per body and run: finished batches, their episodes, the sum of their recorded wall
+    times ("-" when a batch predates the record) and the devices they ran on."""
     rows = []
     for body, run in study["runs"].items():
         for label, folder in run["dirs"].items():
@@ -476,7 +476,8 @@ def _batch_cost(out: Path, study: dict) -> list[list]:
             secs = [b.get("seconds") for b in batches.values()]
             total = f"{sum(secs):.1f}" if secs and None not in secs else "-"
             eps = sum(int(b.get("episodes", 0)) for b in batches.values())
-            rows.append([body, label, len(batches), eps, total])
+            devices = sorted({b.get("device") or "not recorded" for b in batches.values()})
+            rows.append([body, label, len(batches), eps, total, ", ".join(devices) or "-"])
     return rows
 
 
@@ -504,7 +505,8 @@ def _environment(doc: Document, study: dict, out: Path) -> None:
             for phase, v in s["timings"].items()
         ],
     )
-    doc.table(["body", "run", "batches", "episodes", "batch wall s (sum)"], _batch_cost(out, study))
+    columns = ["body", "run", "batches", "episodes", "batch wall s (sum)", "devices"]
+    doc.table(columns, _batch_cost(out, study))
     doc.h("Resolved configuration", 3)
     doc.pre(json.dumps(study["plan"], indent=1, sort_keys=True))
 

@@ -11,6 +11,7 @@ import shutil
 import subprocess
 import sys
 
+import jax
 import numpy as np
 import pytest
 from typer.testing import CliRunner
@@ -129,6 +130,7 @@ def test_resume_reruns_a_damaged_batch_and_says_so(finished, config, tmp_path):
     copy = _copy(run, tmp_path)
     entry = json.loads((copy / "manifest.json").read_text())["batches"]["1"]
     assert entry["episodes"] >= 1 and entry["seconds"] > 0  # the batch's wall time is kept
+    assert entry["device"] == jax.devices()[0].device_kind  # and where it ran
     damaged = copy / "steps" / entry["file"]
     damaged.write_bytes(damaged.read_bytes()[:-16])
     rep = _rtnav("report", str(copy))
