@@ -39,7 +39,10 @@ evidence, and choosing by it let a slide along a corridor outvote the right fit.
 
 Scan-to-map refinement: every basin leader of the coarse fit is refined at `fine_radius` and
 the best refined one is kept (at the coarse 0.45 m radius a pose slid along, or mirrored in,
-a corridor explains nearly as many scan points as the true one).
+a corridor explains nearly as many scan points as the true one). Heading gate: a basin whose
+heading lies more than `heading_gate_deg` (90) from the odometry prior's is not used, so the
+mirrored fit of a 180 deg scan in a corridor is not taken; the prior's position is not used
+there.
 """
 
 from __future__ import annotations
@@ -104,6 +107,11 @@ class RelocalisationConfig:
     """... and this close in yaw."""
     yaw_scale_deg: float = 30.0
     """deg, scale of the registered vs descriptor yaw agreement."""
+    heading_gate_deg: float = 90.0
+    """scan_to_map: deg, a fit whose heading differs from the odometry prior's by more is not
+    used (180: no gate). 90 deg is halfway between the right fit and the mirrored one a
+    180 deg laser finds in a corridor; only an odometry heading off by more than a quarter
+    turn would lose a right fit."""
 
     def __post_init__(self) -> None:
         if self.candidates not in CANDIDATE_RULES:
@@ -133,6 +141,8 @@ class RelocalisationConfig:
             raise ValueError("RelocalisationConfig needs query_back >= 0 and query_step > 0")
         if not self.fine_radius > 0 or self.fine_iterations < 0:
             raise ValueError("RelocalisationConfig needs fine_radius > 0, fine_iterations >= 0")
+        if not 0 < self.heading_gate_deg <= 180:
+            raise ValueError(f"heading_gate_deg must be in (0, 180], got {self.heading_gate_deg}")
         if not self.yaw_scale_deg > 0:
             raise ValueError(f"yaw_scale_deg must be > 0, got {self.yaw_scale_deg}")
 
@@ -195,9 +205,17 @@ def register_to_maps(
     reg = jax.tree.map(lambda x: x.reshape((b, c) + x.shape[2:]), reg)
     reg = _as_map_onto_scan(reg)
     fit = cand.basin_fit(reg, prior, config)
+    # Heading gate: a basin whose anchor yaw lies more than heading_gate_deg from the prior's
+    # is not used (a 180 deg scan fits a corridor mirrored as well as the right way round).
+    gate = jnp.deg2rad(reloc.heading_gate_deg)
+    basin_ok = reg.basin_valid & (
+        jnp.abs(pose2d.wrap_angle(reg.basin_pose[..., 2] - prior[..., None, 2])) <= gate
+    )
+    fit_ok = jnp.abs(pose2d.wrap_angle(fit.pose[..., 2] - prior[..., 2])) <= gate
     accepted = (
         valid
         & fit.has_basin
+        & fit_ok
         & (fit.inliers >= config.min_inliers)
         & (fit.overlap >= config.min_overlap)
         & (fit.confidence >= min_confidence)
@@ -219,11 +237,26 @@ def register_to_maps(
         f_ov = ref.overlap.reshape(b, c, kb)
         f_med = ref.median_residual.reshape(b, c, kb)
         f_conf = f_ov * jnp.maximum(0.0, 1.0 - f_med / reloc.fine_radius)
-        f_q = jnp.where(reg.basin_valid, f_conf * jnp.sqrt(f_in.astype(jnp.float32)), -1.0)
+        f_q = jnp.where(basin_ok, f_conf * jnp.sqrt(f_in.astype(jnp.float32)), -1.0)
         pick = jnp.argmax(f_q, axis=-1)
 
         def at(x):
             return jnp.take_along_axis(x, pick[..., None], axis=-1)[..., 0]
+
+        # Acceptance by the tracker's rules on the picked basin's coarse statistics.
+        c_conf = jnp.minimum(
+            1.0,
+            at(reg.basin_overlap)
+            * jnp.maximum(0.0, 1.0 - at(reg.basin_median_residual) / config.icp.max_correspondence)
+            * config.icp.confidence_gain,
+        )
+        accepted = (
+            valid
+            & jnp.any(basin_ok, axis=-1)
+            & (at(reg.basin_inliers) >= config.min_inliers)
+            & (at(reg.basin_overlap) >= config.min_overlap)
+            & (c_conf >= min_confidence)
+        )
 
         f_pose = pose2d.invert(ref.pose.reshape(b, c, kb, 3))
         pose = jnp.take_along_axis(f_pose, pick[..., None, None], axis=-2)[..., 0, :]
