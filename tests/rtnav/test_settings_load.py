@@ -120,3 +120,5 @@ def test_the_study_ablation_settings_load_and_scale_the_fitted_noise():
     for key in ("premature_stop_hazard", "missed_stop_prob"):
         assert getattr(double, key) == pytest.approx(2 * getattr(shipped, key), rel=1e-12)
         assert getattr(none, key) == 0.0
+    turn = settings_mod.load(folder / "confirm_turn_180.toml").protocol.confirm_turn_deg
+    assert turn == 180.0 != settings_mod.EvalSettings().protocol.confirm_turn_deg
