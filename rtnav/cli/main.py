@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 
 from rtnav.cli import (
+    ablations_cmd,
     episodes_cmd,
     eval_cmd,
     list_cmd,
@@ -38,6 +39,7 @@ app.command("eval", help=eval_cmd.HELP)(eval_cmd.eval_command)
 app.command("report")(report_cmd.report_command)
 app.command("list")(list_cmd.list_command)
 app.command("reproduce")(reproduce_cmd.reproduce_command)
+app.command("ablations")(ablations_cmd.ablations_command)
 app.command("serve-policy")(serve_cmd.serve_policy_command)
 
 

@@ -1,0 +1,37 @@
+"""`rtnav ablations BASE ABLATION...`: compare a reproduction study with studies of the same
+episodes that each changed one thing (rtnav.reproduce.ablations); nothing is rerun."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from rtnav.cli.errors import user_errors
+
+
+@user_errors
+def ablations_command(
+    base: Path = typer.Argument(..., help="the base study's folder (rtnav reproduce --out)"),
+    studies: list[Path] = typer.Argument(
+        ..., help="studies of the base's episodes (rtnav reproduce --cohort-from BASE's cohort)"
+    ),
+    out: Path = typer.Option(
+        None,
+        help="where ABLATIONS.md, ablations.html and ablations.json go (default: "
+        "reports/ablations beside BASE)",
+    ),  # fmt: skip
+    gap: str = typer.Option(
+        "online,geometry_only", help="the two rows whose gap is shown per world and family"
+    ),
+) -> None:
+    """Each shared configuration's Return SR under the base and under each ablation (paired
+    exact McNemar, bootstrap CI), and the gap between two rows per world and scene family."""
+    from rtnav.reproduce import ablations
+
+    pair = tuple(n.strip() for n in gap.split(",") if n.strip())
+    if len(pair) != 2:
+        raise ValueError(f"--gap needs two configurations, comma-separated, got {gap!r}")
+    record = ablations.compare(base, list(studies), gap=pair)
+    written = ablations.write(record, out or Path(base).parent / "ablations")
+    typer.echo(f"ablations: {written['md']}")
