@@ -17,6 +17,7 @@ from rtnav.reproduce.analysis import analyse, jsonable, stand_ins
 from rtnav.reproduce.document import Document, to_html, to_markdown
 from rtnav.reproduce.findings import PROJECT_CONTRASTS
 from rtnav.reproduce.reading import reading
+from rtnav.reproduce.report_cost import environment_section
 from rtnav.reproduce.study import COHORTS, STUDY
 
 REPORT_MD = "REPORT.md"
@@ -465,52 +466,6 @@ _CAPTIONS = {
 }
 
 
-def _batch_cost(out: Path, study: dict) -> list[list]:
-    """Per body and run: finished batches, their episodes, the sum of their recorded wall
-    times ("-" when a batch predates the record) and the devices they ran on."""
-    rows = []
-    for body, run in study["runs"].items():
-        for label, folder in run["dirs"].items():
-            path = out / folder / "manifest.json"
-            batches = json.loads(path.read_text())["batches"] if path.exists() else {}
-            secs = [b.get("seconds") for b in batches.values()]
-            total = f"{sum(secs):.1f}" if secs and None not in secs else "-"
-            eps = sum(int(b.get("episodes", 0)) for b in batches.values())
-            devices = sorted({b.get("device") or "not recorded" for b in batches.values()})
-            rows.append([body, label, len(batches), eps, total, ", ".join(devices) or "-"])
-    return rows
-
-
-def _environment(doc: Document, study: dict, out: Path) -> None:
-    env = study["environment"]
-    doc.h("Environment")
-    doc.p(
-        f"Device: {env['device_kind']} ({env['backend']}, {env['device_count']} device(s)); "
-        f"host CPUs {env['host_cpus']}, load average at start {env['load_average']}; Python "
-        f"{env['python']}; {env['platform']}; commit {env['commit'] or 'unknown'}; "
-        f"started {env['utc']}."
-    )
-    doc.table(["package", "version"], [[k, v or "-"] for k, v in env["versions"].items()])
-    sessions = study.get("sessions") or [{"environment": env, "timings": study["timings"]}]
-    doc.p(
-        "Cost: each session's phases (a resumed study runs in several sessions; a session cut "
-        "off mid-run records none for that run), then every finished batch's wall time from the "
-        "run manifests (compilation falls in each session's first batch)."
-    )
-    doc.table(
-        ["session", "device", "phase", "wall s"],
-        [
-            [k + 1, (s.get("environment") or {}).get("device_kind", "-"), phase, f"{v:.1f}"]
-            for k, s in enumerate(sessions)
-            for phase, v in s["timings"].items()
-        ],
-    )
-    columns = ["body", "run", "batches", "episodes", "batch wall s (sum)", "devices"]
-    doc.table(columns, _batch_cost(out, study))
-    doc.h("Resolved configuration", 3)
-    doc.pre(json.dumps(study["plan"], indent=1, sort_keys=True))
-
-
 def build_report(out: Path) -> dict[str, Path]:
     """Analyse the study in `out`, draw its figures and write REPORT.md and report.html;
     returns {name: path} of everything written."""
@@ -550,7 +505,7 @@ def build_report(out: Path) -> dict[str, Path]:
         if body not in study["runs"]:
             doc.h(f"Results: {body} body")
             doc.p(f"No rows: the {body} body is {NOT_AVAILABLE} ({v['unavailable']}).")
-    _environment(doc, study, out)
+    environment_section(doc, study, out)
     (out / REPORT_MD).write_text(to_markdown(doc, out) + "\n")
     (out / REPORT_HTML).write_text(to_html(doc) + "\n")
     written.update(report_md=out / REPORT_MD, report_html=out / REPORT_HTML)
