@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from rtnav.kernels import icp, pose2d
+from rtnav.kernels import icp, place_search, pose2d
 from rtnav.memory import route_memory
 from rtnav.memory.route_memory import RouteMemory
 from rtnav.tracking import row_rounds
@@ -55,6 +55,30 @@ def recovery_index(current: jax.Array, config: TrackerConfig) -> jax.Array:
     """[B, C_r]: current + behind ... current - ahead, in reverse-route order."""
     offsets = jnp.arange(config.recovery_behind, -config.recovery_ahead - 1, -1)
     return current[:, None] + offsets[None, :]
+
+
+def place_centre(context: jax.Array, memory: RouteMemory) -> jax.Array:
+    """[B] the recorded anchor whose Scan Context best matches the scan's context [B, R, S]
+    at its best yaw shift (rtnav.kernels.place_search.shifted_similarity); 0 when none is
+    recorded."""
+    sim, _, _ = place_search.shifted_similarity(context, memory.context)
+    recorded = jnp.arange(sim.shape[1])[None, :] < memory.count[:, None]
+    best = jnp.argmax(jnp.where(recorded, sim, -jnp.inf), axis=1)
+    return jnp.where(memory.count > 0, best, 0).astype(jnp.int32)
+
+
+def recovery_candidates(
+    current: jax.Array, context: jax.Array, memory: RouteMemory, config: TrackerConfig
+) -> jax.Array:
+    """[B, config.recovery_candidates] anchors of a recovery registration: the window around
+    current [B]; with `recovery_place` then the window around the place-recognised anchor
+    (context [B, R, S]: the scan's), -1 where an anchor is already in the first window."""
+    idx = recovery_index(current, config)
+    if not config.recovery_place:
+        return idx
+    place = recovery_index(place_centre(context, memory), config)
+    seen = jnp.any(place[..., None] == idx[:, None, :], axis=-1)
+    return jnp.concatenate([idx, jnp.where(seen, -1, place)], axis=1)
 
 
 def priors(memory: RouteMemory, index: jax.Array, robot: jax.Array) -> jax.Array:
@@ -232,18 +256,18 @@ def scatter_rows(got: Candidates, rows: jax.Array, sel: jax.Array, b: int):
 def register_recovery(state, memory, robot, scan, scan_mask, described, recovering, config):
     """Wide registration of every row of recovering [B] bool, in rounds of
     R = config.recovery_rows(B) rows (rtnav.tracking.row_rounds; longest since their last one
-    first), so no row waits on the others: the recovery window with `recovery_seeds`.
+    first), so no row waits on the others: `recovery_candidates` with `recovery_seeds`.
 
     state: TrackerState; robot [B, 3] believed poses; scan, scan_mask, described: the rows'
     scan. Returns (Candidates [B, C_r], empty on rows not registered; in_call [B] bool).
     No round runs when no row recovers.
     """
     b = scan.shape[0]
-    r, c = config.recovery_rows(b), config.recovery_window
+    r, c = config.recovery_rows(b), config.recovery_candidates
 
     def call(rows, sel):
         sub = jax.tree.map(lambda a: a[rows], memory)
-        idx = recovery_index(state.current[rows], config)
+        idx = recovery_candidates(state.current[rows], described.context[rows], sub, config)
         prior = priors(sub, idx, robot[rows])
         got = register(
             scan[rows], scan_mask[rows], jax.tree.map(lambda a: a[rows], described), sub, idx,

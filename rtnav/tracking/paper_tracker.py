@@ -120,7 +120,9 @@ def track(
     best = jnp.argmax(jnp.where(rec.accepted, rec.quality * favour, -1.0), axis=1)
     use_rec = in_rec & jnp.any(rec.accepted, axis=1)
     nxt = cand.select(rec, best + 1)
-    nxt = nxt.replace(valid=nxt.valid & (best + 1 < rec.index.shape[1]))
+    # The next anchor toward home is the next slot of the same window (recovery_place puts
+    # a second window after the first).
+    nxt = nxt.replace(valid=nxt.valid & ((best + 1) % config.recovery_window != 0))
     h = cand.pick(use_rec, cand.select(rec, best), cand.select(trk, jnp.zeros((b,), jnp.int32)))
     n = cand.pick(use_rec, nxt, cand.select(trk, jnp.ones((b,), jnp.int32)))
     h_index = jnp.where(use_rec, h.index, state.current)
@@ -255,7 +257,7 @@ def track(
     ).astype(jnp.int32)  # fmt: skip
     s_t = jnp.where(near, len(config.tracking_yaw_offsets_deg), config.tracking_yaw_seeds)
     s_r = config.recovery_yaw_seeds + 1
-    cost = 2 * s_t * active.astype(jnp.int32) + config.recovery_window * s_r * in_rec.astype(
+    cost = 2 * s_t * active.astype(jnp.int32) + config.recovery_candidates * s_r * in_rec.astype(
         jnp.int32
     )
     belief = pose2d.compose(new.correction, odom_pose)

@@ -48,6 +48,12 @@ class TrackerConfig:
     """Recovery window: anchors current + recovery_behind ..."""
     recovery_ahead: int = 2
     """... down to current - recovery_ahead (reverse order), so C = 4 candidates."""
+    recovery_place: bool = False
+    """Ours (off: the paper's window alone): recovery also registers a second window of the
+    same shape centred on the anchor whose Scan Context best matches the scan at any yaw, over
+    every recorded anchor (place recognition, as the real-log relocalisation does), so a
+    state that slid far from the robot can be found again; its anchors already in the first
+    window are left out."""
     recovery_fraction: float = 0.25
     """Rows registered in recovery per decision: ceil(B x this), oldest attempt first (ours:
     bounds the wide registration's cost; waiting rows keep tracking meanwhile)."""
@@ -164,6 +170,11 @@ class TrackerConfig:
     def recovery_window(self) -> int:
         """C of the recovery registration."""
         return self.recovery_behind + 1 + self.recovery_ahead
+
+    @property
+    def recovery_candidates(self) -> int:
+        """Candidates of a recovery registration: the window, twice with `recovery_place`."""
+        return self.recovery_window * (2 if self.recovery_place else 1)
 
     @property
     def vote_memory(self) -> int:
