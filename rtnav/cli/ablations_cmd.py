@@ -12,9 +12,13 @@ from rtnav.cli.errors import user_errors
 
 @user_errors
 def ablations_command(
-    base: Path = typer.Argument(..., help="the base study's folder (rtnav reproduce --out)"),
+    base: Path = typer.Argument(
+        ..., help="the base study's folder (rtnav reproduce --out) or an rtnav eval run"
+    ),
     studies: list[Path] = typer.Argument(
-        ..., help="studies of the base's episodes (rtnav reproduce --cohort-from BASE's cohort)"
+        ...,
+        help="studies of the base's episodes (rtnav reproduce --cohort-from BASE's cohort), "
+        "or eval runs of the same episodes",
     ),
     out: Path = typer.Option(
         None,

@@ -7,6 +7,8 @@ under the ablation on the episodes whose Outbound succeeded in both (exact McNem
 bootstrap CI); and, per study and per scene family, the gap between two rows of one study
 (default geometry_only - online), the paper's ordering that the base study did not reproduce.
 Only the episode tables are read (a committed study without its step tables compares too).
+An `rtnav eval` run folder may stand for a study (one body; the same episodes are required,
+row by row), so a two-run A/B of a setting reads the same way.
 
 Labels: the base study's rows keep their names; an ablation's rows are "<name> [<label>]", where
 the label is the ablation folder's name without a leading "ablate_".
@@ -21,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rtnav.evaluation.results import settings_diff, write_json
+from rtnav.evaluation.results import is_run_dir, settings_diff, write_json
 from rtnav.reproduce import bootstrap
 from rtnav.reproduce.analysis import jsonable, read_run
 from rtnav.reproduce.document import Document, to_html, to_markdown
@@ -32,10 +34,20 @@ GAP = ("online", "geometry_only")  # the paper: online 54.3 % -> geometry-only 2
 MD, HTML, JSON = "ABLATIONS.md", "ablations.html", "ablations.json"
 
 
+_RUN_ONLY = ("configurations", "stand_ins", "reliability_model")  # config.json, not settings
+
+
 def _study(folder: Path) -> dict:
+    """study.json of a study folder, or the same shape for an `rtnav eval` run folder (its
+    config.json's settings; one body, the run itself as its main run)."""
     path = Path(folder) / STUDY
+    if not path.is_file() and is_run_dir(Path(folder)):
+        config = json.loads((Path(folder) / "config.json").read_text())
+        settings = {k: v for k, v in config.items() if k not in _RUN_ONLY}
+        body = str(config.get("body", "kinematic"))
+        return {"plan": {"settings": settings}, "runs": {body: {"dirs": {"main": "."}}}}
     if not path.is_file():
-        raise ValueError(f"{folder}: no {STUDY} (not a reproduction study)")
+        raise ValueError(f"{folder}: no {STUDY} (not a reproduction study or an eval run)")
     study = json.loads(path.read_text())
     if not isinstance(study, dict) or "settings" not in (study.get("plan") or {}):
         raise ValueError(f"{folder}: {STUDY} holds no study plan")
@@ -44,8 +56,11 @@ def _study(folder: Path) -> dict:
     return study
 
 
-def cohort_sha(folder: Path, study: dict) -> str:
-    """SHA-256 of the cohorts.json the study's episodes came from (the borrowed one's)."""
+def cohort_sha(folder: Path, study: dict) -> str | None:
+    """SHA-256 of the cohorts.json the study's episodes came from (the borrowed one's); None
+    for an eval run (its episodes are checked row by row instead)."""
+    if not (Path(folder) / COHORTS).is_file():
+        return None
     borrowed = (study["plan"].get("cohort_from") or {}).get("cohorts_sha256")
     if borrowed:
         return borrowed
@@ -141,7 +156,8 @@ def compare(
     base_tables = {body: _episodes(base, b_study, body) for body in base_bodies}
     for folder in others:
         study = _study(folder)
-        if cohort_sha(folder, study) != sha:
+        theirs_sha = cohort_sha(folder, study)
+        if sha is not None and theirs_sha is not None and theirs_sha != sha:
             raise ValueError(f"{folder}: not a study of {base}'s episodes (another cohort)")
         label = label_of(folder)
         for body in study["runs"]:
@@ -170,6 +186,12 @@ def compare(
     return jsonable(record)
 
 
+def _cohort_words(sha: str | None) -> str:
+    if sha is None:
+        return "the same episode ids, checked row by row"
+    return f"cohorts.json SHA-256 {sha[:12]}..."
+
+
 def _pct(x) -> str:
     return "-" if x is None else f"{100 * x:.1f}"
 
@@ -187,7 +209,7 @@ def document(record: dict) -> Document:
     doc = Document("Ablations of the reproduction study on the same episodes")
     doc.p(
         f"Base study: {record['base']}. Every ablation below is a study of the same cohort "
-        f"(cohorts.json SHA-256 {record['cohorts_sha256'][:12]}...), run with one change; "
+        f"({_cohort_words(record['cohorts_sha256'])}), run with one change; "
         "Return SR is over the episodes whose Outbound succeeded, paired tests over the "
         "episodes whose Outbound succeeded under both (exact McNemar; 95% paired bootstrap "
         "CI of the difference in points)."

@@ -85,3 +85,25 @@ def test_the_comparison_is_written_and_refusals_are_one_line(studies, tmp_path):
     assert np.isfinite(
         ablations.compare(base, [other], resamples=50)["ablations"][0]["rows"][0]["p"]
     )
+
+
+def test_two_eval_runs_of_the_same_episodes_compare_and_others_are_refused(tmp_path):
+    from rtnav.evaluation.results import RunDir
+    from tests.rtnav.reproduce.synthetic_study import _episodes
+
+    ids = 2 * np.arange(10)
+    folders = {}
+    for name, seed, turn, these in (("off", 0, 360.0, ids), ("on", 1, 180.0, ids),
+                                    ("other", 2, 180.0, ids + 1)):  # fmt: skip
+        config = {"body": "kinematic", "protocol": {"confirm_turn_deg": turn},
+                  "configurations": ["online"]}  # fmt: skip
+        run = RunDir(tmp_path / name, config, resume=False)
+        rng = np.random.default_rng(seed)
+        run.commit_batch(0, _episodes(rng, ["online"], these), {}, {})
+        folders[name] = tmp_path / name
+    record = ablations.compare(folders["off"], [folders["on"]], resamples=50)
+    (ab,) = record["ablations"]
+    assert ab["changed"] == ["protocol.confirm_turn_deg: 360.0 -> 180.0"]
+    assert record["cohorts_sha256"] is None and ab["rows"][0]["a"] == "online"
+    with pytest.raises(ValueError, match="other episodes"):
+        ablations.compare(folders["off"], [folders["other"]], resamples=50)
