@@ -26,7 +26,8 @@ def ablations_command(
         "reports/ablations beside BASE)",
     ),  # fmt: skip
     gap: str = typer.Option(
-        "online,geometry_only", help="the two rows whose gap is shown per world and family"
+        "online,geometry_only",
+        help="the two rows whose gap is shown per world and family ('' for none)",
     ),
 ) -> None:
     """Each shared configuration's Return SR under the base and under each ablation (paired
@@ -34,8 +35,8 @@ def ablations_command(
     from rtnav.reproduce import ablations
 
     pair = tuple(n.strip() for n in gap.split(",") if n.strip())
-    if len(pair) != 2:
+    if pair and (len(pair) != 2 or pair[0] == pair[1]):
         raise ValueError(f"--gap needs two configurations, comma-separated, got {gap!r}")
-    record = ablations.compare(base, list(studies), gap=pair)
+    record = ablations.compare(base, list(studies), gap=pair or None)
     written = ablations.write(record, out or Path(base).parent / "ablations")
     typer.echo(f"ablations: {written['md']}")

@@ -143,16 +143,16 @@ def _gaps(o: Outcomes, pairs: list[tuple[str, str]], families: np.ndarray, resam
 
 
 def compare(
-    base: Path, others: list[Path], gap: tuple[str, str] = GAP, resamples: int = 2000,
+    base: Path, others: list[Path], gap: tuple[str, str] | None = GAP, resamples: int = 2000,
     seed: int = 0,
 ) -> dict:  # fmt: skip
-    """The comparison record (module docstring). ValueError when a study is not of the base's
-    episodes, or shares no configuration with it."""
+    """The comparison record (module docstring); gap None: no gap rows. ValueError when a
+    study is not of the base's episodes, or shares no configuration with it."""
     base = Path(base)
     b_study = _study(base)
     sha = cohort_sha(base, b_study)
     base_bodies = list(b_study["runs"])
-    record = {"base": str(base), "cohorts_sha256": sha, "gap": list(gap), "ablations": []}
+    record = {"base": str(base), "cohorts_sha256": sha, "gap": list(gap or ()), "ablations": []}
     base_tables = {body: _episodes(base, b_study, body) for body in base_bodies}
     for folder in others:
         study = _study(folder)
@@ -173,8 +173,8 @@ def compare(
             for r in rows:
                 r["base"] = _rate(o, r["a"])
                 r["ablation"] = _rate(o, r["b"])
-            pairs = [(a, b) for a, b in [gap, tuple(_renamed(n, label) for n in gap)]
-                     if a in o.names and b in o.names]  # fmt: skip
+            both = [gap, tuple(_renamed(n, label) for n in gap)] if gap else []
+            pairs = [(a, b) for a, b in both if a in o.names and b in o.names]
             record["ablations"].append(
                 {
                     "study": str(folder), "label": label, "body": body, "base_body": base_body,
@@ -205,7 +205,6 @@ def _delta(r: dict) -> str:
 
 def document(record: dict) -> Document:
     """ABLATIONS.md / ablations.html of a comparison record."""
-    a, b = record["gap"]
     doc = Document("Ablations of the reproduction study on the same episodes")
     doc.p(
         f"Base study: {record['base']}. Every ablation below is a study of the same cohort "
@@ -232,12 +231,20 @@ def document(record: dict) -> Document:
         rows,
     )  # fmt: skip
     doc.p("A setting shown as null is the value the policy or body was fitted with.")
+    if record["gap"]:
+        _gap_section(doc, record)
+    return doc
+
+
+def _gap_section(doc: Document, record: dict) -> None:
+    a, b = record["gap"]
     doc.h(f"The gap {b} - {a} under each world, per scene family")
-    doc.p(
-        f"The paper: {a} 54.3 % -> {b} 23.9 % (n = 46, p = 0.009), a negative gap. A positive "
-        "gap here means the ablated world still lacks what made the paper's geometry-only "
-        "following fail."
-    )
+    if tuple(record["gap"]) == GAP:
+        doc.p(
+            f"The paper: {a} 54.3 % -> {b} 23.9 % (n = 46, p = 0.009), a negative gap. A "
+            "positive gap here means the ablated world still lacks what made the paper's "
+            "geometry-only following fail."
+        )
     rows, seen = [], set()
     for ab in record["ablations"]:
         for fam, found in ab["gaps"].items():
@@ -254,7 +261,6 @@ def document(record: dict) -> Document:
     rows.sort(key=lambda r: r[0] != "base")  # the base world first; stable otherwise
     doc.table(["world", "body", "family", "pairs", f"SR {a} %", f"SR {b} %",
                f"{b} - {a}, points [95% CI]", "p"], rows)  # fmt: skip
-    return doc
 
 
 def write(record: dict, out: Path) -> dict[str, Path]:
