@@ -72,6 +72,13 @@ def label_of(folder: Path) -> str:
     return name.removeprefix("ablate_") or name
 
 
+def devices(folder: Path, study: dict, body: str) -> list[str]:
+    """The devices the body's main run's batches ran on (its manifest)."""
+    main = Path(folder) / study["runs"][body]["dirs"]["main"] / "manifest.json"
+    batches = json.loads(main.read_text()).get("batches", {}) if main.is_file() else {}
+    return sorted({str(b.get("device") or "not recorded") for b in batches.values()})
+
+
 def what_changed(base: dict, other: dict, body: str, base_body: str) -> list[str]:
     """The settings an ablation changed (`key: base -> ablation`), and its body if another."""
     changed = settings_diff(base["plan"]["settings"], other["plan"]["settings"])
@@ -179,6 +186,8 @@ def compare(
                 {
                     "study": str(folder), "label": label, "body": body, "base_body": base_body,
                     "changed": what_changed(b_study, study, body, base_body),
+                    "devices": {"base": devices(base, b_study, base_body),
+                                "ablation": devices(folder, study, body)},
                     "rows": rows,
                     "gaps": _gaps(o, pairs, _families(mine, o.ids), resamples, seed),
                 }
@@ -218,8 +227,12 @@ def document(record: dict) -> Document:
     for ab in record["ablations"]:
         for r in ab["rows"]:
             name = r["a"]
+            moved = ab.get("devices") or {}
+            where = moved.get("base") != moved.get("ablation")
+            device = (f"; device: {', '.join(moved['base'])} -> {', '.join(moved['ablation'])}"
+                      if where else "")  # fmt: skip
             rows.append([
-                ab["label"], "; ".join(ab["changed"]) or "nothing", name,
+                ab["label"], ("; ".join(ab["changed"]) or "nothing") + device, name,
                 f"{_pct(r['base']['sr'])} ({r['base']['successes']}/{r['base']['outbound']})",
                 f"{_pct(r['ablation']['sr'])} "
                 f"({r['ablation']['successes']}/{r['ablation']['outbound']})",
