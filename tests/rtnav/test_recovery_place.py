@@ -8,6 +8,7 @@ from dataclasses import replace
 
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from rtnav.kernels import scan_context as ksc
 from rtnav.memory import route_memory as rm
@@ -75,6 +76,7 @@ def test_the_second_window_leaves_out_the_anchors_of_the_first():
         np.testing.assert_array_equal(got[row, w:], second)
 
 
+@pytest.mark.slow  # two compiles of the tracker; the layout tests above run by default
 def test_recovery_finds_a_distant_anchor_only_by_place_recognition():
     """The state sits at the last anchor, the scan is anchor 8's (row 0) and 3's (row 1): the
     window around the state never holds them; the place-recognised window does."""
