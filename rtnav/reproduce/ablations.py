@@ -170,8 +170,8 @@ def compare(
         for body in study["runs"]:
             base_body = body if body in base_tables else base_bodies[0]
             mine, theirs = base_tables[base_body], _episodes(folder, study, body)
-            shared = [n for n in dict.fromkeys(theirs["configuration"].tolist())
-                      if n in set(mine["configuration"].tolist())]  # fmt: skip
+            ran_here = set(mine["configuration"].tolist())
+            shared = [n for n in dict.fromkeys(theirs["configuration"].tolist()) if n in ran_here]
             if not shared:
                 raise ValueError(f"{folder}: no configuration in common with {base}")
             o = merged([(mine, ""), (theirs, label)], shared)
