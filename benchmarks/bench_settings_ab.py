@@ -67,7 +67,8 @@ def main(argv: list[str] | None = None) -> dict:
                          **recovery_decisions(steps, n, tracking)} for n in names},
         }  # fmt: skip
     result = {
-        "benchmark": "settings_ab", "changed": ab["changed"], "paired": ab["rows"],
+        "benchmark": "settings_ab", "changed": ab["changed"], "stand_ins": ab["stand_ins"],
+        "paired": ab["rows"],
         "runs": runs, "environment": environment(),
     }  # fmt: skip
     write_result(args.out, result)

@@ -45,7 +45,8 @@ def _study(folder: Path) -> dict:
         config = json.loads((Path(folder) / "config.json").read_text())
         settings = {k: v for k, v in config.items() if k not in _RUN_ONLY}
         body = str(config.get("body", "kinematic"))
-        return {"plan": {"settings": settings}, "runs": {body: {"dirs": {"main": "."}}}}
+        run = {"dirs": {"main": "."}, "stand_ins": config.get("stand_ins")}
+        return {"plan": {"settings": settings}, "runs": {body: run}}
     if not path.is_file():
         raise ValueError(f"{folder}: no {STUDY} (not a reproduction study or an eval run)")
     study = json.loads(path.read_text())
@@ -70,6 +71,13 @@ def cohort_sha(folder: Path, study: dict) -> str | None:
 def label_of(folder: Path) -> str:
     name = Path(folder).resolve().name
     return name.removeprefix("ablate_") or name
+
+
+def ran_with(study: dict, body: str) -> dict[str, str]:
+    """The policy and body descriptions a study's run recorded (its stand-ins)."""
+    ran = study["runs"][body].get("stand_ins") or {}
+    return {k: str((ran.get(k) or {}).get("description", "not recorded"))
+            for k in ("policy", "body")}  # fmt: skip
 
 
 def devices(folder: Path, study: dict, body: str) -> list[str]:
@@ -186,6 +194,7 @@ def compare(
                 {
                     "study": str(folder), "label": label, "body": body, "base_body": base_body,
                     "changed": what_changed(b_study, study, body, base_body),
+                    "stand_ins": ran_with(study, body),
                     "devices": {"base": devices(base, b_study, base_body),
                                 "ablation": devices(folder, study, body)},
                     "rows": rows,
@@ -244,6 +253,13 @@ def document(record: dict) -> Document:
         rows,
     )  # fmt: skip
     doc.p("A setting shown as null is the value the policy or body was fitted with.")
+    seen = dict.fromkeys(
+        f"{ab['label']}: policy {ab['stand_ins']['policy']}; body {ab['stand_ins']['body']}"
+        for ab in record["ablations"]
+    )
+    doc.p(
+        "What ran (stand-ins, not the paper's VLA or robot where they say so): " + " | ".join(seen)
+    )
     if record["gap"]:
         _gap_section(doc, record)
     return doc

@@ -71,6 +71,7 @@ def test_the_comparison_is_written_and_refusals_are_one_line(studies, tmp_path):
     md = (tmp_path / "ABLATIONS.md").read_text()
     assert "protocol.confirm_turn_deg: 360.0 -> 180.0" in md and "online [turn]" not in md
     assert json.loads((tmp_path / "ablations.json").read_text())["ablations"]
+    assert "What ran (stand-ins" in md
     cohorts = json.loads((other / "cohorts.json").read_text())
     moved = tmp_path / "moved"
     write_study(moved, seed=2)
